@@ -32,6 +32,7 @@ COMMANDS = {
     "bench": ("services.bench.__main__", "performance figures as JSON"),
     "health": ("services.health.__main__", "is a service alive on the bus (its liveliness token)? the images' HEALTHCHECK"),
     "control-study": ("services.sim.study", "pd, pid and fuzzy_pid side by side on the Drake robot (laptop side)"),
+    "sim-compare": ("services.sim.compare", "the shipped scenarios under two sets of sim settings, side by side"),
     "report": ("services.sim.report", "PNG figures of a run (paper Fig. 15-16, torque, detections) from its run record"),
     "certs": ("services.certs.__main__", "make the CA, robot and laptop certificates of the robot-laptop TLS link"),
     "teleop": ("services.teleop.__main__", "drive the robot by hand: terminal keys (also over SSH) or a gamepad"),

@@ -329,6 +329,20 @@ def load_robot(path: str | Path | None = None) -> Robot:
         raise ConfigError(path, getattr(exc, "field", "-"), str(exc)) from None
 
 
+def vary_robot(robot: Robot, *, link_mass_scale: float = 1.0, payload_kg: float = 0.0,
+               supply_voltage_V: float | None = None) -> Robot:
+    """The robot with every leg link's mass times `link_mass_scale`, `payload_kg` on the body
+    (the body's own mass unchanged) and the servos on `supply_voltage_V` (None: its own)."""
+    m = robot.mass
+    links = [link_mass_scale * x for x in m.link_kg]
+    total = m.total_kg + payload_kg + N_LEGS * (sum(links) - m.leg_kg)
+    mass = dataclasses.replace(m, total_kg=total, coxa_link_kg=links[0], femur_link_kg=links[1],
+                               tibia_link_kg=links[2])
+    power = robot.power if supply_voltage_V is None else dataclasses.replace(robot.power,
+                                                                              supply_voltage_V=supply_voltage_V)
+    return dataclasses.replace(robot, mass=mass, power=power)
+
+
 @functools.lru_cache(maxsize=1)
 def default_robot() -> Robot:
     """The packaged robot description (cached)."""

@@ -20,6 +20,17 @@
     size = [0.25, 0.25, 0.25]     # x, y, z (m)
     yaw = 0.0                     # optional (rad)
     color = [0.1, 0.1, 0.1]       # optional RGB 0..1
+    [variation]                   # optional: the world and the robot off nominal (robustness runs)
+    foot_friction = 0.7           # foot-floor friction coefficient; 0 = the model's own (0.9)
+    link_mass_scale = 1.1         # every leg link's mass times this (the body's unchanged)
+    payload_kg = 0.2              # added to the body
+    supply_voltage_V = 5.2        # the servos' supply; 0 = shared/robot.toml's (stall torque and
+                                  # no-load speed follow the datasheet between its voltages)
+    camera_noise_sigma = 4.0      # Gaussian noise on every frame (grey levels of 255)
+    camera_exposure = 0.9         # every frame's brightness times this (clipped to 0..255)
+    servo_latency_s = 0.02        # the servos take each gait/joints this much later (whole
+                                  # control periods: a slow servo bus)
+    seed = 0                      # the camera noise's generator
 
 Lights (the sim camera's, drake_model.camera): "overhead" is the sun straight down with a weak
 headlight along the optical axis (the floor renders close to its colour); "lamp" is one lamp
@@ -105,6 +116,40 @@ def _check_color(name: str, color: Color) -> None:
 
 
 @dataclass(frozen=True)
+class Variation:
+    """The world and the robot off nominal (the module docstring's `[variation]`); the defaults
+    are the nominal ones, and `nominal` says whether anything is varied."""
+
+    foot_friction: float = 0.0
+    link_mass_scale: float = 1.0
+    payload_kg: float = 0.0
+    supply_voltage_V: float = 0.0
+    camera_noise_sigma: float = 0.0
+    camera_exposure: float = 1.0
+    servo_latency_s: float = 0.0
+    seed: int = 0
+
+    def __post_init__(self):
+        checks = (("foot_friction", self.foot_friction == 0.0 or 0.05 <= self.foot_friction <= 3.0,
+                   "must be 0 (the model's) or 0.05..3"),
+                  ("link_mass_scale", 0.2 <= self.link_mass_scale <= 5.0, "must be in 0.2..5"),
+                  ("payload_kg", 0.0 <= self.payload_kg <= 5.0, "must be in 0..5 kg"),
+                  ("supply_voltage_V", self.supply_voltage_V == 0.0 or 3.0 <= self.supply_voltage_V <= 8.4,
+                   "must be 0 (robot.toml's) or 3..8.4 V"),
+                  ("camera_noise_sigma", 0.0 <= self.camera_noise_sigma <= 100.0, "must be in 0..100 grey levels"),
+                  ("camera_exposure", 0.05 <= self.camera_exposure <= 5.0, "must be in 0.05..5"),
+                  ("servo_latency_s", 0.0 <= self.servo_latency_s <= 1.0, "must be in 0..1 s"),
+                  ("seed", self.seed >= 0, "must be >= 0"))
+        for name, ok, why in checks:
+            if not ok:
+                raise FieldError(f"variation.{name}", f"{why}, got {getattr(self, name)}")
+
+    @property
+    def nominal(self) -> bool:
+        return self == Variation(seed=self.seed)
+
+
+@dataclass(frozen=True)
 class Scenario:
     name: str
     duration_s: float
@@ -113,6 +158,7 @@ class Scenario:
     floor: Floor = field(default_factory=Floor)
     obstacles: tuple[Obstacle, ...] = ()
     waypoints: tuple[tuple[float, float], ...] = ()
+    variation: Variation = field(default_factory=Variation)
 
     def __post_init__(self):
         # Every check names the full field, so a user sees which line of the file to fix.
@@ -177,5 +223,5 @@ def shipped_scenarios() -> list[Path]:
     return sorted(SCENARIO_DIR.glob("*.toml"))
 
 
-__all__ = ["Scenario", "RobotStart", "Goal", "Floor", "Obstacle", "load_scenario", "LIGHTS", "TEXTURES",
+__all__ = ["Scenario", "RobotStart", "Goal", "Floor", "Obstacle", "Variation", "load_scenario", "LIGHTS", "TEXTURES",
            "scenario_from_dict", "shipped_scenarios", "SCENARIO_DIR", "ConfigError"]

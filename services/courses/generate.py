@@ -6,7 +6,9 @@ it is the same whatever the number of courses asked for. One draw (CourseDistrib
 uniform in each [lo, hi] range unless said otherwise):
 
 - start: at (0, 0); the goal at `distance_m` along the bearing `goal_bearing_deg` (in W);
-  the start heading is that bearing plus `start_heading_offset_deg`.
+  the start heading is the first leg's bearing (towards the waypoint, else the goal) plus
+  `start_heading_offset_deg`: the robot never starts facing more than that away from where it
+  has to go first.
 - waypoints: with probability `waypoint_probability` one waypoint, at a fraction
   `waypoint_station` of the way to the goal, `waypoint_offset_m` (either side) off the line.
 - boxes: a count in `box_count` (integers, both ends included); each box's sides in
@@ -20,6 +22,11 @@ uniform in each [lo, hi] range unless said otherwise):
   texture "", "tiles", "wood" with weights `floor_texture_weights`; the light "overhead",
   "lamp", "low_sun" with weights `light_weights`.
 - duration_s = `duration_base_s` + `duration_per_m_s` * the default path's length.
+- with `vary_world = true` (robustness runs), a `[variation]` table per course, each field
+  uniform in its range: `foot_friction`, `link_mass_scale`, `payload_kg`, `supply_voltage_V`,
+  `camera_noise_sigma`, `camera_exposure`, and a servo latency of a whole number of control
+  periods in `servo_latency_periods` (both ends included; 20 ms each). The camera noise's seed
+  is the course's index. Off by default: the courses are then the nominal world.
 
 A draw whose course is not feasible (feasible.check_course with the robot's clearance) is
 thrown away and drawn again from the same generator (at most `max_draws` times): every course
@@ -28,6 +35,7 @@ written has the passage. The index says how many draws each course took.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -35,7 +43,7 @@ import numpy as np
 
 from services.courses.feasible import Feasibility, check_course
 from shared.config import FieldError
-from shared.scenario import Floor, Goal, Obstacle, RobotStart, Scenario
+from shared.scenario import Floor, Goal, Obstacle, RobotStart, Scenario, Variation
 
 Range = tuple[float, float]
 
@@ -69,11 +77,20 @@ class CourseDistribution:
     duration_per_m_s: float = 30.0
     corridor_m: float = 1.0             # the feasibility check's corridor around the default path
     max_draws: int = 200
+    vary_world: bool = False            # a [variation] table per course (the ranges below)
+    foot_friction: Range = (0.5, 1.0)
+    link_mass_scale: Range = (0.8, 1.2)
+    payload_kg: Range = (0.0, 0.3)
+    supply_voltage_V: Range = (4.8, 6.0)
+    camera_noise_sigma: Range = (0.0, 6.0)
+    camera_exposure: Range = (0.8, 1.2)
+    servo_latency_periods: tuple[int, int] = (0, 2)
 
     def __post_init__(self):
         ranges = ("distance_m", "goal_bearing_deg", "start_heading_offset_deg", "waypoint_station", "waypoint_offset_m",
                   "box_count", "box_side_m", "box_height_m", "box_yaw_deg", "box_lateral_m", "box_grey",
-                  "box_tint_level", "floor_grey")
+                  "box_tint_level", "floor_grey", "foot_friction", "link_mass_scale", "payload_kg",
+                  "supply_voltage_V", "camera_noise_sigma", "camera_exposure", "servo_latency_periods")
         for name in ranges:
             lo, hi = getattr(self, name)
             if not lo <= hi:
@@ -91,6 +108,7 @@ class CourseDistribution:
             ("goal_tolerance_m", self.goal_tolerance_m > 0.0), ("duration_base_s", self.duration_base_s > 0.0),
             ("duration_per_m_s", self.duration_per_m_s >= 0.0), ("corridor_m", self.corridor_m > 0.0),
             ("max_draws", self.max_draws >= 1), ("box_gap_m", self.box_gap_m >= 0.0),
+            ("servo_latency_periods", self.servo_latency_periods[0] >= 0),
         ]
         for name, ok in checks:
             if not ok:
@@ -159,13 +177,13 @@ def _place_box(rng, dist: CourseDistribution, path: np.ndarray, s_range: Range,
     return None
 
 
-def draw_once(rng, dist: CourseDistribution, name: str) -> tuple[Scenario, int]:
-    """One draw of the distribution (not checked); the scenario and the boxes dropped."""
+def draw_once(rng, dist: CourseDistribution, name: str, noise_seed: int = 0) -> tuple[Scenario, int]:
+    """One draw of the distribution (not checked); the scenario and the boxes dropped.
+    `noise_seed`: the camera noise's seed of a drawn [variation]."""
     d = _u(rng, dist.distance_m)
     bearing = math.radians(_u(rng, dist.goal_bearing_deg))
     goal = np.array([d * math.cos(bearing), d * math.sin(bearing)])
-    yaw = bearing + math.radians(_u(rng, dist.start_heading_offset_deg))
-    yaw = math.atan2(math.sin(yaw), math.cos(yaw))
+    heading_offset = math.radians(_u(rng, dist.start_heading_offset_deg))
     waypoints: list[tuple[float, float]] = []
     if rng.random() < dist.waypoint_probability:
         along = _u(rng, dist.waypoint_station) * goal
@@ -174,6 +192,8 @@ def draw_once(rng, dist: CourseDistribution, name: str) -> tuple[Scenario, int]:
         w = along + side * _u(rng, dist.waypoint_offset_m) * normal
         waypoints.append((round(float(w[0]), 3), round(float(w[1]), 3)))
     path = np.array([(0.0, 0.0), *waypoints, (float(goal[0]), float(goal[1]))])
+    yaw = math.atan2(path[1][1] - path[0][1], path[1][0] - path[0][0]) + heading_offset
+    yaw = math.atan2(math.sin(yaw), math.cos(yaw))
     length = float(np.sum(np.hypot(*np.diff(path, axis=0).T)))
     n_boxes = int(rng.integers(dist.box_count[0], dist.box_count[1] + 1))
     boxes: list[Obstacle] = []
@@ -190,12 +210,28 @@ def draw_once(rng, dist: CourseDistribution, name: str) -> tuple[Scenario, int]:
     tint = (1.0, 0.8, 0.6) if texture == "wood" else (1.0, 1.0, 1.0)
     floor = Floor(color=tuple(round(grey * k, 3) for k in tint), texture=texture,
                   light=_choice(rng, LIGHTS, dist.light_weights))
+    variation = draw_variation(rng, dist, seed=noise_seed) if dist.vary_world else Variation()
     scenario = Scenario(name=name, duration_s=round(dist.duration_base_s + dist.duration_per_m_s * length, 1),
                         robot=RobotStart(start=(0.0, 0.0, round(yaw, 4))),
                         goal=Goal(position=(round(float(goal[0]), 3), round(float(goal[1]), 3)),
                                   tolerance_m=dist.goal_tolerance_m),
-                        floor=floor, obstacles=tuple(boxes), waypoints=tuple(waypoints))
+                        floor=floor, obstacles=tuple(boxes), waypoints=tuple(waypoints), variation=variation)
     return scenario, dropped
+
+
+CONTROL_PERIOD_S = 0.02          # the gait's tick: a servo latency is a whole number of them
+
+
+def draw_variation(rng, dist: CourseDistribution, seed: int) -> Variation:
+    """One [variation] table from the distribution's ranges (the module docstring)."""
+    lo, hi = dist.servo_latency_periods
+    return Variation(foot_friction=round(_u(rng, dist.foot_friction), 3),
+                     link_mass_scale=round(_u(rng, dist.link_mass_scale), 3),
+                     payload_kg=round(_u(rng, dist.payload_kg), 3),
+                     supply_voltage_V=round(_u(rng, dist.supply_voltage_V), 2),
+                     camera_noise_sigma=round(_u(rng, dist.camera_noise_sigma), 2),
+                     camera_exposure=round(_u(rng, dist.camera_exposure), 3),
+                     servo_latency_s=round(CONTROL_PERIOD_S * int(rng.integers(lo, hi + 1)), 3), seed=seed)
 
 
 def generate_course(seed: int, index: int, dist: CourseDistribution, clearance_m: float) -> Course:
@@ -203,7 +239,7 @@ def generate_course(seed: int, index: int, dist: CourseDistribution, clearance_m
     rng = np.random.default_rng([seed, index])
     name = f"course {index} of seed {seed}"
     for draw in range(1, dist.max_draws + 1):
-        scenario, dropped = draw_once(rng, dist, name)
+        scenario, dropped = draw_once(rng, dist, name, noise_seed=index)
         f = check_course(scenario, clearance_m, corridor_m=dist.corridor_m)
         if f.feasible:
             return Course(index, seed, scenario, f, draw, dropped)
@@ -236,6 +272,10 @@ def scenario_toml(course: Course, header: str = "") -> str:
     for ob in sc.obstacles:
         lines += ["[[obstacles]]", f"center = {_fmt(ob.center)}", f"size = {_fmt(ob.size)}",
                   f"yaw = {_fmt(ob.yaw)}", f"color = {_fmt(ob.color)}"]
+    if not sc.variation.nominal:
+        v = sc.variation
+        lines += ["[variation]"] + [f"{f.name} = {v.seed if f.name == 'seed' else _fmt(getattr(v, f.name))}"
+                                    for f in dataclasses.fields(v)]
     return "\n".join(lines) + "\n"
 
 
@@ -249,4 +289,5 @@ def index_entry(course: Course, file: str) -> dict:
             "start_yaw_deg": round(math.degrees(sc.start_yaw), 2), "path_length_m": round(sc.path_length_m(), 3),
             "floor_texture": sc.floor.texture, "light": sc.floor.light, "duration_s": sc.duration_s,
             "draws": course.draws, "clearance_m": round(course.feasibility.clearance_m, 4),
-            "route_length_m": course.feasibility.route_length_m}
+            "route_length_m": course.feasibility.route_length_m,
+            **({"variation": dataclasses.asdict(sc.variation)} if not sc.variation.nominal else {})}

@@ -31,7 +31,8 @@ class ServoConfig:
     saturated servo top out at its no-load speed. The gear train's reflected rotor inertia
     (`reflected_inertia_kgm2`) is added to each joint: it dominates the light ABS/carbon links,
     gives the joint a mechanical time constant of a few tens of milliseconds like a real servo,
-    and keeps the explicit pid / fuzzy_pid laws stable at the 2 ms step.
+    and keeps the explicit pid / fuzzy_pid laws stable at the 4 ms step (the control study runs
+    them at 2 ms).
 
     pid / fuzzy_pid (paper eq. 38-46, shared/control.py): torque laws computed every step with
     the same reference, stall clamp and inertia; kP = Kp of the servo, kD = `pid_kd_ratio` Kp,
@@ -90,10 +91,11 @@ class SimConfig:
     camera_file: str = ""                      # "" = deploy/camera.toml
     camera: bool = True                        # render and publish camera/image
     camera_rate_hz: float = 10.0
+    camera_latency_s: float = 0.04             # capture (the state at t) -> delivery; lockstep runs (see lockstep.py)
     camera_encoding: Literal["bgr8", "jpeg"] = "bgr8"
     jpeg_quality: int = 90
     truth_rate_hz: float = 50.0
-    time_step_s: float = 0.002                 # plant step (discrete contact solver)
+    time_step_s: float = 0.004                 # plant step (discrete contact solver); hexapod sim-compare checked 4 ms against 2 ms
     control_period_s: float = 0.02             # gait tick: the sim clock's step in lockstep runs
     contact_approximation: Literal["lagged", "sap", "similar"] = "lagged"
     start_height_offset_m: float = 0.0005      # the body starts this far above the stance height
@@ -116,6 +118,11 @@ class SimConfig:
             per = 1.0 / self.camera_rate_hz / self.control_period_s
             if abs(per - round(per)) > 1e-6:
                 raise FieldError("camera_rate_hz", "its period must be a whole number of control periods")
+        lat = self.camera_latency_s / self.control_period_s
+        if self.camera_latency_s < 0 or abs(lat - round(lat)) > 1e-6:
+            raise FieldError("camera_latency_s", "must be a whole number (>= 0) of control_period_s")
+        if self.camera_rate_hz > 0 and round(lat) >= self.controls_per_frame:
+            raise FieldError("camera_latency_s", "must be shorter than the camera's frame period")
         if not 0.0 < self.truth_rate_hz <= 1.0 / self.control_period_s + 1e-9:
             raise FieldError("truth_rate_hz", "must be in (0, 1 / control_period_s]")
         if not 1 <= self.jpeg_quality <= 100:
@@ -130,6 +137,10 @@ class SimConfig:
     @property
     def controls_per_frame(self) -> int:
         return 0 if self.camera_rate_hz <= 0 else int(round(1.0 / self.camera_rate_hz / self.control_period_s))
+
+    @property
+    def camera_latency_periods(self) -> int:
+        return int(round(self.camera_latency_s / self.control_period_s))
 
     @property
     def controls_per_truth(self) -> int:

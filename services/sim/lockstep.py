@@ -6,18 +6,27 @@ shared.service.NodeRunner) and as a Zenoh *client* of one router, so that everyt
 receives comes in over one link, in the order the router got it. The sim (`LockstepMaster`)
 then runs each control period k (t = k * 20 ms) as one handshake:
 
-  1. camera frame due at t: publish `camera/image` (stamp t, seq f) and wait for the
-     `vision/obstacle` of frame f. The detection reaches the planner before step 2's clock does:
-     the router forwarded it to the planner in the same pass in which it forwarded it to the sim.
+  1. camera frame due at t: capture it (the state at t). It renders on the sim's camera thread
+     while steps 2-4 run, and is delivered `camera_latency_s` later (a whole number L of
+     control periods): at the end of period k + L - 1 the sim publishes `camera/image` (stamp
+     t, seq f) and waits for the `vision/obstacle` of frame f. The detection reaches the planner
+     before the next clock does: the router forwarded it to the planner in the same pass in
+     which it forwarded it to the sim. With L = 0 the frame is rendered, published and answered
+     here, before the clock at t (nothing overlaps the render).
   2. publish `state/truth` (at its rate) and `sim/clock` (stamp t): the gait ticks at t with the
      last command it has, publishes `gait/joints` and `state/odometry` stamped t.
   3. wait for `gait/joints` stamped t, apply them to the simulated servos and step the physics
      to t + 20 ms;
   4. meanwhile the planner answers odometry(t) with a `planner/cmd` (stamped t; it answers
      every odometry message) and the dynamics check answers the joints with a
-     `dynamics/verdict` (its joints_seq): wait for both. All three answers are in before the
+     `dynamics/verdict` (its joints_seq): wait for both. All the answers are in before the
      next clock, so the gait's tick at t + 20 ms sees exactly this command and this verdict,
+     and the planner's answer to odometry(t + L 20 ms) the detection of the frame of t,
      whatever the machine's load.
+
+The camera's latency is a real camera's (exposure, readout and transfer take tens of
+milliseconds): the planner places each sighting with its pose at the frame's stamp, not at
+its arrival.
 
 Determinism is checked, not assumed: every gait/joints says which command it used (cmd_seq); a
 tick that used another than the one answered in the previous period counts as a lockstep
@@ -149,6 +158,8 @@ class LockstepMaster:
         self.last_odometry: Odometry | None = None
         self.last_path: PlannerPath | None = None
         self._first = True
+        self._latency_periods = cfg.camera_latency_periods
+        self._pending: tuple[int, int, float] | None = None     # a captured frame: (delivery period, seq, stamp)
 
     def _on_oversize(self, key: str, n: int) -> None:
         with self._oversize_lock:
@@ -190,15 +201,17 @@ class LockstepMaster:
                     self.stats.callback_errors += 1
                     self._callback_errors.drop(topic, exc)
 
-    def _wait(self, ready: Callable[[], bool], service: str, what: str, resend: Callable[[], None] | None) -> None:
+    def _wait(self, ready: Callable[[], bool], service: str, what: str, resend: Callable[[], None] | None,
+              first: bool | None = None) -> None:
+        first = self._first if first is None else first
         t0 = time.monotonic()
-        limit = self.cfg.lockstep.start_timeout_s if self._first else self.cfg.lockstep.step_timeout_s
+        limit = self.cfg.lockstep.start_timeout_s if first else self.cfg.lockstep.step_timeout_s
         resent = 0
         while True:
             self.pump()
             if ready():
                 waited = time.monotonic() - t0
-                if not self._first:
+                if not first:
                     self.stats.max_wait_s = max(self.stats.max_wait_s, waited)
                 self.stats.waits[service] += waited
                 return
@@ -210,7 +223,7 @@ class LockstepMaster:
             # token before its subscriptions have reached the router, and would never see the first
             # frame or clock (every service treats a repeated message as the same one).
             due = self.cfg.lockstep.resend_after_s * (resent + 1)
-            if resend is not None and waited > due and (self._first or not resent):
+            if resend is not None and waited > due and (first or not resent):
                 log.warning("lockstep: %s slow to send %s at t=%.3f s, re-publishing", service, what, self.t)
                 resend()
                 resent += 1
@@ -252,19 +265,13 @@ class LockstepMaster:
         cfg, keys, sim = self.cfg, self.keys, self.sim
         t = self.t
         ls = cfg.lockstep
-        # 1. camera
+        # 1. camera: capture the state at t; the frame renders on the camera thread meanwhile
         if cfg.camera and cfg.controls_per_frame and self.k % cfg.controls_per_frame == 0:
             self.frame_seq += 1
-            f = self.frame_seq
-            t0 = time.perf_counter()
-            img = camera_message(sim.render_bgr(), t, f, cfg.camera_encoding, cfg.jpeg_quality)
-            payload = _encode(img)
-            self.stats.waits["render"] += time.perf_counter() - t0
-            self.bus.put(keys.camera_image, payload)
-            self.stats.frames += 1
-            if ls.wait_vision:
-                self._wait(lambda: self.last_obstacle is not None and self.last_obstacle.frame_seq >= f,
-                           "vision", f"vision/obstacle for frame {f}", lambda: self.bus.put(keys.camera_image, payload))
+            sim.capture()
+            self._pending = (self.k + self._latency_periods, self.frame_seq, t)
+            if self._latency_periods == 0:
+                self._deliver()
         # 2. truth and clock
         if self.k % cfg.controls_per_truth == 0:
             self.truth_seq += 1
@@ -293,11 +300,32 @@ class LockstepMaster:
         if not self._first and joints.cmd_seq and cmd_before and joints.cmd_seq != cmd_before:
             self.stats.violations += 1
             log.warning("lockstep: gait used command %d at t=%.3f s, expected %d", joints.cmd_seq, t, cmd_before)
+        if self._pending is not None and self._pending[0] == self.k + 1:
+            self._deliver()                      # the frame is due before the next clock
         self._first = False
         if self.on_period is not None:
             self.on_period(t, truth_t)
         self.k += 1
         self.stats.steps += 1
+
+    def _deliver(self) -> None:
+        """Publish the captured frame (stamped at its capture) and wait for its detection."""
+        assert self._pending is not None
+        _due, f, stamp = self._pending
+        self._pending = None
+        cfg, keys = self.cfg, self.keys
+        t0 = time.perf_counter()
+        img = camera_message(self.sim.frame(), stamp, f, cfg.camera_encoding, cfg.jpeg_quality)
+        payload = _encode(img)
+        self.stats.waits["render"] += time.perf_counter() - t0
+        self.bus.put(keys.camera_image, payload)
+        self.stats.frames += 1
+        if cfg.lockstep.wait_vision:
+            # the first frame may meet a subscription still on its way to the router: it is
+            # re-published every resend_after_s, with the start timeout
+            self._wait(lambda: self.last_obstacle is not None and self.last_obstacle.frame_seq >= f,
+                       "vision", f"vision/obstacle for frame {f}", lambda: self.bus.put(keys.camera_image, payload),
+                       first=(f == 1))
 
 
 def _encode(msg: Message) -> bytes:

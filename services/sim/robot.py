@@ -2,18 +2,18 @@
 camera. No transport here: the sim service and the scenario runner drive it.
 
 `SimRobot(scenario, cfg)` builds the world (drake_model.world.build_world: floating robot, floor,
-the scenario's boxes; lagged point contact, 2 ms step), the camera (drake_model.camera.add_camera,
+the scenario's boxes; lagged point contact, `time_step_s`, 4 ms), the camera (drake_model.camera.add_camera,
 RenderEngineVtk, the camera file's geometry) and the servos of `cfg.servo`:
 
 * the reference. Each `gait/joints` message sets a joint target q_k and rate qd_k; between two
   gait ticks the reference follows q_k + qd_k (t - t_k) (`reference_hold = "extrapolate"`; the
-  gait's own first-order prediction, so a smooth trajectory stays smooth at the 2 ms step) or
+  gait's own first-order prediction, so a smooth trajectory stays smooth at the plant step) or
   holds q_k (`"zero_order"`, what a servo fed at 50 Hz sees), and it is rate-limited to each
   servo's no-load speed (shared.control.rate_limit) and clipped to the joint limits. Its rate
   v_ref (what a D term differentiates against) is the gait's joint rate, or the slew rate while
   the reference slews to a goal more than a gait tick's travel away (shared.control.
   reference_step), never the finite difference of the reference, which spikes at every tick.
-* the torque, every 2 ms step: `pd` uses Drake's PD-controlled actuators (implicit in the
+* the torque, every plant step: `pd` uses Drake's PD-controlled actuators (implicit in the
   discrete solver: tau = clip(Kp (q_ref - q) + Kd (v_ref - v), +-stall) with v_ref = 0 unless
   `velocity_feedforward`), `pid` / `fuzzy_pid` compute the paper's laws (shared.control) from
   the state and apply them through the actuation port, clamped to stall.
@@ -21,11 +21,24 @@ RenderEngineVtk, the camera file's geometry) and the servos of `cfg.servo`:
 `advance()` runs one control period (the gait's 20 ms) and updates the run's measurements: peak
 |tau| / stall per joint, robot-obstacle contact events and the least robot-obstacle distance,
 and whether the robot fell.
+
+The scenario's `[variation]` (shared.scenario.Variation) is simulated here and nowhere else:
+foot friction, leg link masses and a payload, the servos' supply (stall torque and no-load speed,
+shared.robot.vary_robot), the camera's exposure and noise (on every frame), and a servo latency
+(each target applied whole control periods later).
+
+The camera renders on a thread of its own (`capture()` then `frame()`), from a second context
+that holds a copy of the positions at the capture: a frame of the state at t renders while the
+physics steps on from t (the VTK renderer and Drake's stepping both run outside Python's lock).
+The world is built on that thread and every render of one SimRobot, `render_bgr()` included,
+runs there: the renderer's GL context is current on that thread only.
 """
 
 from __future__ import annotations
 
+import collections
 import math
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -33,8 +46,70 @@ import numpy as np
 from services.sim.config import SimConfig
 from shared import control
 from shared.camera import CameraFile, default_camera
-from shared.robot import N_JOINTS, Robot, default_robot
+from shared.robot import N_JOINTS, Robot, default_robot, vary_robot
 from shared.scenario import Scenario
+
+
+def camera_effects(img: np.ndarray, exposure: float, noise_sigma: float, rng: np.random.Generator) -> np.ndarray:
+    """A frame (uint8) with its brightness times `exposure` and Gaussian noise of `noise_sigma`
+    grey levels, clipped to 0..255."""
+    out = img.astype(np.float32) * np.float32(exposure)
+    if noise_sigma > 0.0:
+        out += rng.standard_normal(img.shape, dtype=np.float32) * np.float32(noise_sigma)
+    return np.rint(np.clip(out, 0.0, 255.0, out=out), out=out).astype(np.uint8)
+
+
+CONTACT_BOUND_MARGIN_M = 0.005     # the contact query runs once the bounding spheres are this close
+
+
+def shape_radius(shape) -> float:
+    """Radius of a sphere about the shape's origin that holds the whole shape (m); inf for a
+    shape this does not know."""
+    from pydrake.geometry import Box, Capsule, Cylinder, Ellipsoid, Sphere
+
+    if isinstance(shape, Sphere):
+        return shape.radius()
+    if isinstance(shape, Box):
+        return 0.5 * float(np.linalg.norm(shape.size()))
+    if isinstance(shape, Cylinder):
+        return math.hypot(shape.radius(), 0.5 * shape.length())
+    if isinstance(shape, Capsule):
+        return shape.radius() + 0.5 * shape.length()
+    if isinstance(shape, Ellipsoid):
+        return max(shape.a(), shape.b(), shape.c())
+    return math.inf
+
+
+def robot_bounding_radius(plant, world) -> float:
+    """A radius about the body origin that holds every robot collision geometry in every joint
+    configuration (m): along each leg's chain of revolute joints, the distances between link
+    origins add up (each is the same in every configuration: the child's origin lies on its
+    joint's axis), and each geometry adds its distance from its link's origin plus its shape's
+    radius. inf when a shape is not known (the queries then run every period)."""
+    inspector = world.scene_graph.model_inspector()
+    ctx = plant.CreateDefaultContext()
+    base = plant.GetBodyByName("body", world.robot)
+    parent_of = {}
+    for ji in plant.GetJointIndices(world.robot):
+        joint = plant.get_joint(ji)
+        parent_of[joint.child_body().index()] = joint.parent_body()
+    reach: dict = {base.index(): 0.0}
+
+    def reach_of(body) -> float:
+        if body.index() not in reach:
+            parent = parent_of.get(body.index())
+            if parent is None:
+                return math.inf
+            p_PL = plant.CalcRelativeTransform(ctx, parent.body_frame(), body.body_frame()).translation()
+            reach[body.index()] = reach_of(parent) + float(np.linalg.norm(p_PL))
+        return reach[body.index()]
+
+    radius = 0.0
+    for g in world.robot_geometries:
+        body = plant.GetBodyFromFrameId(inspector.GetFrameId(g))
+        p_LG = inspector.GetPoseInFrame(g).translation()
+        radius = max(radius, reach_of(body) + float(np.linalg.norm(p_LG)) + shape_radius(inspector.GetShape(g)))
+    return radius
 
 
 @dataclass
@@ -58,6 +133,20 @@ class SimRobot:
 
     def __init__(self, scenario: Scenario, cfg: SimConfig = SimConfig(), *, camera_file: CameraFile | None = None,
                  robot: Robot | None = None, render: bool | None = None, mu_foot_floor: float | None = None):
+        render = cfg.camera if render is None else render
+        # With the camera, the world is built on the camera thread: the VTK renderer makes its GL
+        # context current on the thread that creates it, and every render then runs there.
+        self._render_thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sim-camera") if render else None
+        self._capture: Future | None = None
+        self.render_time_s = 0.0             # spent rendering on the camera thread
+        build = lambda: self._build(scenario, cfg, camera_file, robot, render, mu_foot_floor)  # noqa: E731
+        if self._render_thread is None:
+            build()
+        else:
+            self._render_thread.submit(build).result()
+
+    def _build(self, scenario: Scenario, cfg: SimConfig, camera_file: CameraFile | None, robot: Robot | None,
+               render: bool, mu_foot_floor: float | None) -> None:
         from pydrake.multibody.tree import PdControllerGains
         from pydrake.systems.analysis import Simulator
         from pydrake.systems.framework import DiagramBuilder
@@ -68,9 +157,17 @@ class SimRobot:
 
         self.cfg = cfg
         self.scenario = scenario
-        self.robot = r = default_robot() if robot is None else robot
+        var = scenario.variation
+        if robot is None:
+            robot = vary_robot(default_robot(), link_mass_scale=var.link_mass_scale, payload_kg=var.payload_kg,
+                               supply_voltage_V=var.supply_voltage_V or None)
+        if mu_foot_floor is None and var.foot_friction > 0.0:
+            mu_foot_floor = var.foot_friction
+        self.robot = r = robot
         self.camera_file = camera_file if camera_file is not None else default_camera()
-        render = cfg.camera if render is None else render
+        self._noise = np.random.default_rng(var.seed)
+        self._servo_delay = int(round(var.servo_latency_s / cfg.control_period_s))
+        self._delayed: collections.deque = collections.deque()
         builder = DiagramBuilder()
         self.world = w = build_world(builder, scenario, r, time_step=cfg.time_step_s,
                                      contact_approximation=cfg.contact_approximation, camera=self.camera_file,
@@ -88,6 +185,10 @@ class SimRobot:
                     PdControllerGains(p=float(self.kp[j]), d=float(self.kd[j])))
         self.sensor = add_camera(builder, w, self.camera_file) if render else None
         self.diagram = builder.Build()
+        self._render_ctx = self._render_pctx = None
+        if self.sensor is not None:
+            self._render_ctx = self.diagram.CreateDefaultContext()
+            self._render_pctx = plant.GetMyMutableContextFromRoot(self._render_ctx)
         self.simulator = Simulator(self.diagram)
         self.context = self.simulator.get_mutable_context()
         self.pctx = plant.GetMyMutableContextFromRoot(self.context)
@@ -130,6 +231,10 @@ class SimRobot:
         self._tibias = [plant.GetBodyByName(f"leg{i}_tibia", w.robot) for i in range(1, 7)]
         self._robot_ids = set(w.robot_geometries)
         self._obstacle_ids = set(w.obstacle_geometries)
+        self._robot_radius = robot_bounding_radius(plant, w)
+        self._obstacle_centres = np.array([(o.center[0], o.center[1], 0.5 * o.size[2]) for o in scenario.obstacles],
+                                          dtype=float).reshape(-1, 3)
+        self._obstacle_radii = np.array([0.5 * math.sqrt(sum(v * v for v in o.size)) for o in scenario.obstacles])
         self.simulator.Initialize()
 
     @staticmethod
@@ -143,7 +248,14 @@ class SimRobot:
         return float(self.context.get_time())
 
     def set_targets(self, q_rad: np.ndarray, qd_radps: np.ndarray | None = None) -> None:
-        """The servos' new targets (a gait/joints message), from now on."""
+        """The servos' new targets (a gait/joints message), from now on; with the scenario's
+        `variation.servo_latency_s` (in whole control periods, one call a period), the targets
+        given that many calls ago, and the servos keep their last ones until then."""
+        if self._servo_delay:
+            self._delayed.append((q_rad, qd_radps))
+            if len(self._delayed) <= self._servo_delay:
+                return
+            q_rad, qd_radps = self._delayed.popleft()
         self.q_target = np.clip(np.asarray(q_rad, dtype=float), self.q_lo, self.q_hi)
         self.qd_target = np.zeros(N_JOINTS) if qd_radps is None else np.asarray(qd_radps, dtype=float)
         self.t_target = self.t
@@ -211,19 +323,32 @@ class SimRobot:
             m.fell_at_s = self.t
         if not self._obstacle_ids:
             return
+        # A lower bound on every robot-obstacle distance: bounding spheres of the whole robot (about
+        # the body origin) and of each box. The geometry queries only run when the bound says a
+        # contact or a new least distance is possible, so the measurements are those of a query
+        # every period.
+        d_lb = float(np.min(np.linalg.norm(self._obstacle_centres - X.translation(), axis=1)
+                            - self._obstacle_radii)) - self._robot_radius
+        may_touch = d_lb <= CONTACT_BOUND_MARGIN_M
+        may_be_nearer = d_lb < m.min_clearance_m and d_lb <= self.cfg.clearance_query_m
+        if not (may_touch or may_be_nearer):
+            self._touching = set()
+            return
         query = self.plant.get_geometry_query_input_port().Eval(self.pctx)
         touching = set()
-        for pair in query.ComputePointPairPenetration():
-            a, b = pair.id_A, pair.id_B
-            if (a in self._robot_ids and b in self._obstacle_ids) or (b in self._robot_ids and a in self._obstacle_ids):
-                touching.add((a, b) if a < b else (b, a))
+        if may_touch:
+            for pair in query.ComputePointPairPenetration():
+                a, b = pair.id_A, pair.id_B
+                if (a in self._robot_ids and b in self._obstacle_ids) or (b in self._robot_ids and a in self._obstacle_ids):
+                    touching.add((a, b) if a < b else (b, a))
         m.contact_events += len(touching - self._touching)
         m.contact_steps += bool(touching)
         self._touching = touching
-        for sd in query.ComputeSignedDistancePairwiseClosestPoints(self.cfg.clearance_query_m):
-            a, b = sd.id_A, sd.id_B
-            if (a in self._robot_ids and b in self._obstacle_ids) or (b in self._robot_ids and a in self._obstacle_ids):
-                m.min_clearance_m = min(m.min_clearance_m, float(sd.distance))
+        if may_be_nearer:
+            for sd in query.ComputeSignedDistancePairwiseClosestPoints(self.cfg.clearance_query_m):
+                a, b = sd.id_A, sd.id_B
+                if (a in self._robot_ids and b in self._obstacle_ids) or (b in self._robot_ids and a in self._obstacle_ids):
+                    m.min_clearance_m = min(m.min_clearance_m, float(sd.distance))
 
     # ------------------------------------------------------------------ sensing (truth and camera)
     def truth(self) -> dict:
@@ -245,9 +370,57 @@ class SimRobot:
         v = self.plant.GetVelocities(self.pctx)
         return x[self.qi].copy(), v[self.vi].copy()
 
+    def capture(self) -> None:
+        """Start rendering the camera's frame of the state now, on the camera thread; `frame()`
+        returns it. One capture at a time."""
+        if self._render_thread is None:
+            raise RuntimeError("the camera is off (SimConfig.camera = false)")
+        if self._capture is not None:
+            raise RuntimeError("capture(): the previous frame was not taken with frame()")
+        q = self.plant.GetPositions(self.pctx).copy()
+        self._capture = self._render_thread.submit(self._render_at, q)
+
+    def frame(self) -> np.ndarray:
+        """The frame of the last `capture()`, (H, W, 3) uint8 in OpenCV's BGR order (waits for it)."""
+        if self._capture is None:
+            raise RuntimeError("frame(): no capture() in progress")
+        fut, self._capture = self._capture, None
+        return fut.result()
+
+    def _render_at(self, q: np.ndarray) -> np.ndarray:
+        import time
+
+        from drake_model.camera import color_image
+        t0 = time.perf_counter()
+        self.plant.SetPositions(self._render_pctx, q)
+        img = color_image(self.sensor, self._render_ctx, bgr=True)
+        var = self.scenario.variation
+        if var.camera_exposure != 1.0 or var.camera_noise_sigma > 0.0:
+            img = camera_effects(img, var.camera_exposure, var.camera_noise_sigma, self._noise)
+        self.render_time_s += time.perf_counter() - t0
+        return img
+
     def render_bgr(self) -> np.ndarray:
         """The camera's colour frame now, (H, W, 3) uint8 in OpenCV's BGR order."""
-        if self.sensor is None:
-            raise RuntimeError("the camera is off (SimConfig.camera = false)")
-        from drake_model.camera import color_image
-        return color_image(self.sensor, self.context, bgr=True)
+        self.capture()
+        return self.frame()
+
+    def close(self) -> None:
+        """Release the world on the camera thread (its GL context is current there, and VTK
+        frees it when the last context goes), then stop the thread. The SimRobot is unusable
+        afterwards."""
+        if self._render_thread is None:
+            return
+        if self._capture is not None:
+            self._capture.result()
+            self._capture = None
+
+        def release() -> None:
+            import gc
+            for name in ("simulator", "context", "pctx", "_render_ctx", "_render_pctx", "sensor", "diagram",
+                         "world", "plant", "_desired", "_actuation", "_net", "_body", "_tibias"):
+                self.__dict__.pop(name, None)
+            gc.collect()
+        self._render_thread.submit(release).result()
+        self._render_thread.shutdown(wait=True)
+        self._render_thread = None

@@ -129,7 +129,7 @@ def run_closed_loop(opts: RunOptions, *, progress=None) -> dict:
     log_dir = Path(tempfile.mkdtemp(prefix="hexapod-sim-")) if own_logs else Path(opts.log_dir)
     children = Children(log_dir)
     keys = Keys(opts.robot_id)
-    bus = master = trace = None
+    bus = master = trace = sim = None
     ok = False
     try:
         port = free_port()
@@ -240,7 +240,9 @@ def run_closed_loop(opts: RunOptions, *, progress=None) -> dict:
             "lockstep_violations": master.stats.violations,
             "lockstep_resends": master.stats.resends,
             "startup_s": round(startup_s, 3),
-            "time_s": {k: round(v, 2) for k, v in sorted(master.stats.waits.items())},
+            "time_s": {k: round(v, 2) for k, v in sorted({**master.stats.waits,
+                                                            "render_thread": sim.render_time_s}.items())},
+            "camera_latency_s": cfg.camera_latency_s,
             "camera_rate_hz": cfg.camera_rate_hz if cfg.camera else 0.0,
             "rerun_recording": str(opts.rerun_save) if opts.rerun_save else None,
             "mcap_recording": str(opts.record) if opts.record else None,
@@ -257,6 +259,8 @@ def run_closed_loop(opts: RunOptions, *, progress=None) -> dict:
             master.close()
         if bus is not None:
             bus.close()
+        if sim is not None:
+            sim.close()
         codes = children.stop()
         if opts.rerun_save is not None and codes.get("dashboard") not in (0, None):
             say(f"sim: the dashboard {describe_exit(codes['dashboard'])} while closing the recording")

@@ -58,9 +58,10 @@ from pathlib import Path
 
 import numpy as np
 
-from shared.robot import JOINT_KINDS, N_JOINTS, Robot, default_robot, joint_index
+from shared.robot import JOINT_KINDS, N_JOINTS, Robot, default_robot, joint_index, vary_robot
 
 CONTROLLERS = ("pd", "pid", "fuzzy_pid")
+STUDY_TIME_STEP_S = 0.002     # the plant step of every case: finer than a closed run's, one law update per step
 STALL_FRACTION = 0.999          # |tau| at or above this share of stall counts as "at stall"
 STEP_AIR_RAD = {"coxa": 0.3, "femur": 0.3, "tibia": 0.3}       # leg in the air (foot 40 mm up)
 STEP_STANCE_RAD = {"coxa": 0.05, "femur": -0.1, "tibia": 0.05}  # foot on the floor, under load
@@ -82,14 +83,8 @@ class Plant:
     mu_foot_floor: float | None = None  # None: the model's 0.9
 
     def robot(self, base: Robot | None = None) -> Robot:
-        r = default_robot() if base is None else base
-        m = r.mass
-        links = [m.coxa_link_kg, m.femur_link_kg, m.tibia_link_kg]
-        scaled = [self.link_scale * x for x in links]
-        total = m.total_kg + self.payload_kg + 6 * (sum(scaled) - sum(links))
-        mass = dataclasses.replace(m, total_kg=total, coxa_link_kg=scaled[0], femur_link_kg=scaled[1],
-                                   tibia_link_kg=scaled[2])
-        return dataclasses.replace(r, mass=mass, power=dataclasses.replace(r.power, supply_voltage_V=self.supply_V))
+        return vary_robot(default_robot() if base is None else base, link_mass_scale=self.link_scale,
+                          payload_kg=self.payload_kg, supply_voltage_V=self.supply_V)
 
 
 NOMINAL = Plant()
@@ -161,7 +156,7 @@ def _sim(controller: str, gains: Gains, plant: Plant):
     from shared.scenario import Goal, RobotStart, Scenario
 
     scn = Scenario(name="control study", duration_s=60.0, robot=RobotStart(), goal=Goal(position=(3.0, 0.0)))
-    return SimRobot(scn, SimConfig(camera=False, servo=gains.servo(controller)), robot=plant.robot(),
+    return SimRobot(scn, SimConfig(camera=False, time_step_s=STUDY_TIME_STEP_S, servo=gains.servo(controller)), robot=plant.robot(),
                     render=False, mu_foot_floor=plant.mu_foot_floor)
 
 

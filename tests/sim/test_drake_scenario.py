@@ -79,6 +79,11 @@ def test_optional_parts_default_and_waypoints_shape_the_default_path(tmp_path):
     ("color = [0.8, 0.8, 0.8]", "color = [0.8, 0.8, 0.8]\ntexture = \"missing.png\"", "floor.texture"),
     ("color = [0.8, 0.8, 0.8]", "color = [0.8, 0.8, 0.8]\ntexture = \"tiles\"\ntexture_size_m = -1.0",
      "floor.texture_size_m"),
+    ("color = [0.1, 0.1, 0.1]\n", "color = [0.1, 0.1, 0.1]\n[variation]\nfoot_friction = -0.5\n",
+     "variation.foot_friction"),
+    ("color = [0.1, 0.1, 0.1]\n", "color = [0.1, 0.1, 0.1]\n[variation]\nsupply_voltage_V = 12.0\n",
+     "variation.supply_voltage_V"),
+    ("color = [0.1, 0.1, 0.1]\n", "color = [0.1, 0.1, 0.1]\n[variation]\nwind = 3.0\n", "variation.wind"),
 ])
 def test_bad_scenario_raises_config_error_naming_file_and_field(tmp_path, old, new, field):
     assert old in GOOD
@@ -122,3 +127,13 @@ def test_at_least_two_shipped_scenarios_have_textured_floors():
     textured = [f for f in floors if f.texture]
     assert len(textured) >= 2
     assert {f.texture for f in textured} >= {"tiles", "wood"} and {f.light for f in textured} >= {"lamp", "low_sun"}
+
+
+def test_a_variation_table_is_optional_and_read_whole(tmp_path):
+    assert load_scenario(write(tmp_path, GOOD)).variation.nominal
+    text = GOOD + ("[variation]\nfoot_friction = 0.6\nlink_mass_scale = 1.2\npayload_kg = 0.3\nsupply_voltage_V = 4.8\n"
+                   "camera_noise_sigma = 5.0\ncamera_exposure = 0.8\nservo_latency_s = 0.04\nseed = 7\n")
+    v = load_scenario(write(tmp_path, text)).variation
+    assert not v.nominal
+    assert (v.foot_friction, v.link_mass_scale, v.payload_kg, v.supply_voltage_V, v.camera_noise_sigma,
+            v.camera_exposure, v.servo_latency_s, v.seed) == (0.6, 1.2, 0.3, 4.8, 5.0, 0.8, 0.04, 7)

@@ -165,3 +165,98 @@ def test_config_checks_name_the_field():
     with pytest.raises(ConfigError) as e:
         from_dict(SimConfig, {"servo": {"controller": "bang_bang"}})
     assert "servo.controller" in str(e.value)
+
+
+def test_the_robots_bounding_radius_holds_every_collision_geometry_in_any_joint_configuration():
+    from services.sim.robot import robot_bounding_radius, shape_radius
+
+    sim = SimRobot(scenario(Obstacle(center=(0.6, 0.0), size=(0.2, 0.2, 0.2))), SimConfig(camera=False))
+    plant, w = sim.plant, sim.world
+    R_bound = robot_bounding_radius(plant, w)
+    inspector = w.scene_graph.model_inspector()
+    ctx = plant.CreateDefaultContext()
+    body = plant.GetBodyByName("body", w.robot)
+    rng = np.random.default_rng(4)
+    worst = 0.0
+    for _ in range(200):
+        q = plant.GetPositions(ctx)
+        q[sim.qi] = rng.uniform(R.joint_lower_rad, R.joint_upper_rad)
+        plant.SetPositions(ctx, q)
+        p_WB = plant.EvalBodyPoseInWorld(ctx, body).translation()
+        for g in w.robot_geometries:
+            frame_body = plant.GetBodyFromFrameId(inspector.GetFrameId(g))
+            p_WG = plant.EvalBodyPoseInWorld(ctx, frame_body).multiply(inspector.GetPoseInFrame(g).translation())
+            worst = max(worst, float(np.linalg.norm(p_WG - p_WB)) + shape_radius(inspector.GetShape(g)))
+    assert worst <= R_bound + 1e-9
+    assert R_bound < worst + 0.08                  # a bound, not a wild one
+
+
+def test_skipping_the_geometry_queries_by_the_bounding_spheres_measures_what_every_period_queries_would():
+    """The robot is carried past two boxes (its body set period by period, its legs walking in
+    place): a SimRobot that skips the queries when the bounding spheres are apart measures the same
+    contacts and least clearance, period by period, as one that queries every period."""
+    from pydrake.math import RigidTransform
+
+    boxes = (Obstacle(center=(0.0, 0.30), size=(0.2, 0.2, 0.2)), Obstacle(center=(0.2, -0.75), size=(0.3, 0.2, 0.25)))
+    sims = [SimRobot(scenario(*boxes, start=(-1.2, 0.0, 0.0)), SimConfig(camera=False)) for _ in range(2)]
+    sims[1]._robot_radius = float("inf")           # never skips
+    q0 = standing_q(R)
+    traces: list[list] = [[], []]
+    for k, x in enumerate(np.linspace(-1.2, 1.2, 80)):
+        q = q0.copy()
+        q[0::3] += 0.2 * np.sin(0.5 * k)
+        for sim, trace in zip(sims, traces):
+            body = sim.plant.GetBodyByName("body", sim.world.robot)
+            sim.plant.SetFreeBodyPose(sim.pctx, body, RigidTransform([x, 0.05 * np.sin(0.3 * k), 0.09]))
+            sim.set_targets(q, np.zeros(18))
+            sim.advance()
+            m = sim.meas
+            trace.append((m.contact_events, m.contact_steps, m.min_clearance_m))
+    assert traces[0] == traces[1]
+    assert traces[0][-1][0] >= 1 and traces[0][-1][2] < 0.0      # it did touch the near box
+
+
+def varied(**kw) -> Scenario:
+    import dataclasses
+
+    from shared.scenario import Variation
+    return dataclasses.replace(scenario(Obstacle(center=(0.8, 0.0), size=(0.25, 0.25, 0.25))), variation=Variation(**kw))
+
+
+def test_a_scenarios_variation_changes_the_robots_masses_and_its_servos_supply():
+    from shared.robot import vary_robot
+
+    nominal = SimRobot(scenario(), SimConfig(camera=False))
+    sim = SimRobot(varied(link_mass_scale=1.2, payload_kg=0.3, supply_voltage_V=4.8), SimConfig(camera=False))
+    mass = lambda s: sum(s.plant.get_body(i).default_mass() for i in s.plant.GetBodyIndices(s.world.robot))  # noqa: E731
+    want = vary_robot(R, link_mass_scale=1.2, payload_kg=0.3)
+    assert mass(sim) == pytest.approx(want.mass.total_kg, rel=1e-6)
+    assert mass(sim) == pytest.approx(mass(nominal) + 0.3 + 6 * 0.2 * R.mass.leg_kg, rel=1e-6)
+    assert np.all(sim.stall < nominal.stall) and np.all(sim.w_max < nominal.w_max)      # 4.8 V against 6 V
+
+
+def test_a_servo_latency_applies_each_target_that_many_periods_later():
+    sim = SimRobot(varied(servo_latency_s=0.04), SimConfig(camera=False))
+    q0 = sim.q_target.copy()
+    q1 = standing_q(R)
+    q1[joint_index(1, "coxa")] += 0.2
+    sim.set_targets(q1)
+    sim.advance()
+    sim.set_targets(q1)
+    assert np.allclose(sim.q_target, q0)          # two periods later, not one
+    sim.advance()
+    sim.set_targets(q1)
+    assert np.allclose(sim.q_target, np.clip(q1, R.joint_lower_rad, R.joint_upper_rad))
+
+
+def test_camera_exposure_and_noise_are_applied_to_every_frame_repeatably():
+    frames = {}
+    for name, kw in (("nominal", {}), ("dark", {"camera_exposure": 0.5}),
+                     ("noisy", {"camera_noise_sigma": 8.0, "seed": 3}), ("noisy_again", {"camera_noise_sigma": 8.0, "seed": 3})):
+        sim = SimRobot(varied(**kw), SimConfig())
+        frames[name] = sim.render_bgr().astype(float)
+        sim.close()
+    assert frames["dark"].mean() == pytest.approx(0.5 * frames["nominal"].mean(), rel=0.02)
+    noise = frames["noisy"] - frames["nominal"]
+    assert 6.0 < noise.std() < 9.0 and abs(noise.mean()) < 1.0     # the sky clips at 255
+    assert np.array_equal(frames["noisy"], frames["noisy_again"])

@@ -16,7 +16,7 @@ from shared.bus import InMemoryBus
 from shared.keys import Keys
 from shared.messages import (CameraImage, Clock, DynamicsVerdict, GaitJoints, ObstacleDetection, Odometry, PlannerCmd,
                              decode)
-from shared.scenario import Goal, RobotStart, Scenario
+from shared.scenario import Goal, Obstacle, RobotStart, Scenario
 
 KEYS = Keys("lock")
 Q0 = standing_q()
@@ -39,11 +39,13 @@ class StandIns:
         bus.subscribe(KEYS.state_odometry, self.on_odometry)
         bus.subscribe(KEYS.gait_joints, self.on_joints)
         bus.subscribe(KEYS.camera_image, self.on_image)
+        self.log: list[tuple[str, float]] = []    # (what, stamp) in the order the bus carried it
 
     def on_clock(self, _k, payload):
         if self.silent == "gait":
             return
         clk = decode(payload, Clock)
+        self.log.append(("clock", clk.stamp))
         self.seq += 1
         used = self.prev_cmd_seq if self.stale else self.cmd_seq
         self.prev_cmd_seq = self.cmd_seq
@@ -72,18 +74,26 @@ class StandIns:
         if self.images_seen in self.deaf_images:
             return
         img = decode(payload, CameraImage)
+        self.log.append(("image", img.stamp))
         self.bus.publish(KEYS.vision_obstacle, ObstacleDetection(stamp=img.stamp, seq=img.seq, frame_seq=img.seq,
                                                                  frame_stamp=img.stamp))
 
 
-def make(camera: bool = False, timeout_s: float = 1.0, resend_after_s: float = 10.0, **kw):
-    cfg = SimConfig(camera=camera, lockstep=LockstepConfig(start_timeout_s=timeout_s, step_timeout_s=timeout_s,
-                                                           resend_after_s=resend_after_s))
+def make(camera: bool = False, timeout_s: float = 1.0, resend_after_s: float = 10.0, latency_s: float = 0.0, **kw):
+    master, sim, _ = make_with_stand_ins(camera, timeout_s, resend_after_s, latency_s, **kw)
+    return master, sim
+
+
+def make_with_stand_ins(camera: bool = False, timeout_s: float = 1.0, resend_after_s: float = 10.0,
+                        latency_s: float = 0.0, **kw):
+    cfg = SimConfig(camera=camera, camera_latency_s=latency_s,
+                    lockstep=LockstepConfig(start_timeout_s=timeout_s, step_timeout_s=timeout_s,
+                                            resend_after_s=resend_after_s))
     scn = Scenario(name="t", duration_s=5.0, robot=RobotStart(), goal=Goal(position=(1.0, 0.0)))
     sim = SimRobot(scn, cfg)
     bus = InMemoryBus()
-    StandIns(InMemoryBus(bus.hub), **kw)
-    return LockstepMaster(sim, bus, KEYS, cfg), sim
+    stand_ins = StandIns(InMemoryBus(bus.hub), **kw)
+    return LockstepMaster(sim, bus, KEYS, cfg), sim, stand_ins
 
 
 def test_each_period_waits_for_joints_command_and_verdict_then_steps_the_physics():
@@ -141,3 +151,57 @@ def test_a_later_step_re_publishes_once_and_then_times_out_loudly():
     with pytest.raises(LockstepTimeout) as e:
         master.step()                          # frame 2: missed, re-published once, missed again
     assert e.value.service == "vision" and master.stats.resends == 1
+
+
+def test_with_a_camera_latency_the_frame_of_t_is_published_before_the_clock_of_t_plus_the_latency():
+    """camera_latency_s 0.04 (two periods): the frame captured at 0.00 s renders while the gait and
+    the physics run, and is delivered after the clock of 0.02 s and before that of 0.04 s; the
+    frame of 0.10 s between the clocks of 0.12 s and 0.14 s."""
+    master, sim, stand_ins = make_with_stand_ins(camera=True, latency_s=0.04)
+    for _ in range(8):
+        master.step()
+    log = [(what, round(stamp, 3)) for what, stamp in stand_ins.log]
+    assert log[:4] == [("clock", 0.0), ("clock", 0.02), ("image", 0.0), ("clock", 0.04)]
+    i = log.index(("image", 0.1))
+    assert log[i - 1] == ("clock", 0.12) and log[i + 1] == ("clock", 0.14)
+    assert master.stats.frames == 2 and master.last_obstacle.frame_seq == 2
+    assert master.stats.violations == 0
+    sim.close()
+
+
+@pytest.mark.parametrize("latency_s", [0.0, 0.04])
+def test_a_silent_vision_fails_at_the_frames_delivery_and_is_named(latency_s):
+    master, sim = make(camera=True, timeout_s=0.3, silent="vision", latency_s=latency_s)
+    steps = 0
+    with pytest.raises(LockstepTimeout) as e:
+        for _ in range(5):
+            master.step()
+            steps += 1
+    assert e.value.service == "vision" and steps == round(latency_s / 0.02) - (1 if latency_s else 0)
+    sim.close()
+
+
+def test_a_captured_frame_is_the_state_at_the_capture_not_at_its_delivery():
+    """The frame rendered on the camera thread while the physics steps on equals the frame
+    rendered there and then, and differs from one rendered at the delivery."""
+    scn = Scenario(name="t", duration_s=5.0, robot=RobotStart(), goal=Goal(position=(1.0, 0.0)),
+                   obstacles=(Obstacle(center=(0.7, 0.0), size=(0.25, 0.25, 0.25)),))
+    q_walk = Q0.copy()
+    q_walk[1::3] += 0.25                          # every femur up: the body sinks, the view moves
+
+    def run(capture_at: int, take_at: int) -> np.ndarray:
+        sim = SimRobot(scn, SimConfig())
+        img = None
+        for k in range(take_at + 1):
+            if k == capture_at:
+                sim.capture()
+            if k == take_at:
+                img = sim.frame()
+            sim.set_targets(q_walk, np.zeros(18))
+            sim.advance()
+        sim.close()
+        return img
+
+    late = run(capture_at=3, take_at=8)
+    assert np.array_equal(late, run(capture_at=3, take_at=3))
+    assert not np.array_equal(late, run(capture_at=8, take_at=8))

@@ -57,7 +57,8 @@ def test_every_course_loads_is_feasible_and_stays_within_the_documented_distribu
         gx, gy = sc.goal.position
         d = math.hypot(gx, gy)
         assert dist.distance_m[0] - 2e-3 <= d <= dist.distance_m[1] + 2e-3
-        bearing = math.atan2(gy, gx)
+        fx, fy = sc.waypoints[0] if sc.waypoints else (gx, gy)      # the first leg's end
+        bearing = math.atan2(fy, fx)
         off = math.degrees(math.atan2(math.sin(sc.start_yaw - bearing), math.cos(sc.start_yaw - bearing)))
         assert dist.start_heading_offset_deg[0] - 0.1 <= off <= dist.start_heading_offset_deg[1] + 0.1
         assert sc.start_xy == (0.0, 0.0)
@@ -134,7 +135,8 @@ def test_the_generator_redraws_until_feasible_and_gives_up_on_an_impossible_dist
 
 def test_a_short_course_option_and_bad_overrides(tmp_path):
     index = write_courses(2, 3, tmp_path, ["distance_m=[0.9,1.0]", "box_count=[1,1]", "start_clear_m=0.45",
-                                           "goal_clear_m=0.3", "start_heading_offset_deg=[0.0,0.0]"])
+                                           "goal_clear_m=0.3", "start_heading_offset_deg=[0.0,0.0]",
+                                           "waypoint_probability=0.0"])
     for e in index["courses"]:
         assert 0.9 - 2e-3 <= e["goal_distance_m"] <= 1.0 + 2e-3
         assert e["start_yaw_deg"] == pytest.approx(e["goal_bearing_deg"], abs=0.05)
@@ -152,3 +154,22 @@ def test_the_command_writes_the_files_and_a_bad_set_is_one_line(tmp_path):
                           str(tmp_path / "x"), "--set", "nope=1"], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "nope" in bad.stderr and "Traceback" not in bad.stderr
     assert len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_vary_world_draws_a_variation_table_per_course_within_its_ranges(tmp_path):
+    index = write_courses(4, 6, tmp_path, ["vary_world=true", "servo_latency_periods=[0,2]"])
+    dist = CourseDistribution()
+    latencies = set()
+    for entry in index["courses"]:
+        v = load_scenario(tmp_path / entry["file"]).variation
+        assert not v.nominal and entry["variation"]["foot_friction"] == v.foot_friction and v.seed == entry["index"]
+        for name in ("foot_friction", "link_mass_scale", "payload_kg", "supply_voltage_V", "camera_noise_sigma",
+                     "camera_exposure"):
+            lo, hi = getattr(dist, name)
+            assert lo - 1e-2 <= getattr(v, name) <= hi + 1e-2, name
+        latencies.add(round(v.servo_latency_s / 0.02))
+    assert latencies <= {0, 1, 2} and len(latencies) >= 2
+    # off (the default): the nominal world, no [variation] table in the file
+    plain = write_courses(4, 2, tmp_path / "plain")
+    assert all("variation" not in c for c in plain["courses"])
+    assert "[variation]" not in (tmp_path / "plain" / plain["courses"][0]["file"]).read_text()
