@@ -54,7 +54,7 @@ def compare_runs(a: dict, b: dict, tol: Tolerances = Tolerances()) -> dict:
         return abs(float(vb) - float(va)) * scale
 
     d = {"clearance_m": diff("min_clearance_m"),
-         "path_error_mm": diff("path_error_mm_max_measured"),
+         "path_error_mm": diff("path_error_mm_max"),
          "torque_ratio": diff("max_torque_ratio"),
          "end_time_rel": diff("sim_time_s", 1.0 / max(float(a["sim_time_s"]), 1e-9)),
          "final_position_m": math.dist(a["final_pose"][:2], b["final_pose"][:2])}
@@ -69,11 +69,16 @@ def _run(path: Path, overrides: list[str], controller: str) -> dict:
     from services.sim.runner import RunOptions, run_closed_loop
 
     cfg = load_sim_config(None, overrides)
-    return run_closed_loop(RunOptions(scenario_path=path, sim_config=cfg, controller=controller,
-                                      progress_every_s=0.0), progress=lambda _m: None)
+    result = run_closed_loop(RunOptions(scenario_path=path, sim_config=cfg, controller=controller,
+                                        progress_every_s=0.0), progress=lambda _m: None)
+    # the largest path error, every tick: as scored, or as measured when the run is not scored
+    # (a collision, a missed goal or a fall leave the scored figure null)
+    if result.get("path_error_mm_max") is None:
+        result["path_error_mm_max"] = result.get("path_error_mm_max_measured")
+    return result
 
 
-FIGURES = ("goal_reached", "collisions", "fell", "min_clearance_m", "path_error_mm_max_measured",
+FIGURES = ("goal_reached", "collisions", "fell", "min_clearance_m", "path_error_mm_max",
            "max_torque_ratio", "sim_time_s", "final_pose", "realtime_factor", "time_s")
 
 
@@ -136,7 +141,7 @@ def table(doc: dict) -> str:
         a, b = r["a"], r["b"]
         lines.append(f"| {r['scenario']} | {a['goal_reached']} / {b['goal_reached']} | {a['collisions']} / "
                      f"{b['collisions']} | {f(a['min_clearance_m'], '.3f')} / {f(b['min_clearance_m'], '.3f')} | "
-                     f"{f(a['path_error_mm_max_measured'], '.2f')} / {f(b['path_error_mm_max_measured'], '.2f')} | "
+                     f"{f(a['path_error_mm_max'], '.2f')} / {f(b['path_error_mm_max'], '.2f')} | "
                      f"{a['max_torque_ratio']:.3f} / {b['max_torque_ratio']:.3f} | {a['sim_time_s']:.1f} / "
                      f"{b['sim_time_s']:.1f} | {a['realtime_factor']:.2f} / {b['realtime_factor']:.2f} | "
                      f"{'agree' if r['agree'] else 'differ: ' + '; '.join(r['why'])} |")
