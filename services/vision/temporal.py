@@ -33,6 +33,15 @@ with the odometry pose of its frame, and decides:
   reported while its track lives. A blob coming in from the image's side as the robot turns
   was out of view then and is judged as above.
 
+A track's reference (the first sighting) is a floor point of the obstacle only when the blob is
+whole in the image's width. While the blob is cut by the image's left or right side (a box coming
+into view as the robot turns) the middle of its base is the cut, not the box, and the reference
+moves on with every sighting; it is fixed once the blob is whole. And when the first sighting's
+floor point has moved `2 min_shift_px` and the blob has neither followed it nor kept its place (the
+reference was not a floor point of the obstacle: partly hidden, or merged with another blob for a
+while), the reference starts again at the latest sighting: a real obstacle is then confirmed a
+few centimetres of walking later, and a patch fixed in the image is still one.
+
 Which point of a blob: the middle of its base at the base edge's row; for a blob cut by the
 image's last row (its base is out of view: the robot's own shadow is one), the middle of its far
 side (its top row), taken as a floor point too: what matters is where a floor point there would
@@ -194,7 +203,10 @@ class ArtefactFilter:
                 track.appeared = recently and self._appeared(b, u, v, p_W, before)
                 self.tracks.append(track)
             else:
-                self._judge(track, u, v, pose)
+                if self._side_cut(b):
+                    track.u0, track.v0, track.p0_W = u, v, p_W     # no floor point of the obstacle yet
+                else:
+                    self._judge(track, u, v, p_W, pose)
                 track.u, track.v, track.p_W, track.pose, track.last = u, v, p_W, pose, stamp
             track.saw_motion |= recently
             used.add(id(track))
@@ -226,9 +238,14 @@ class ArtefactFilter:
         in_view = 0.0 <= then[0] <= m.width - 1 and m.v_horizon + CUT_TOP_MARGIN_PX <= then[1] <= m.height - 2
         return in_view and math.hypot(then[0] - u, then[1] - v) >= cfg.min_shift_px
 
-    def _judge(self, t: Track, u: float, v: float, pose: Pose2) -> None:
+    def _side_cut(self, blob) -> bool:
+        x, _y, w, _h = blob.bbox
+        return x <= 0 or x + w >= self.model.width
+
+    def _judge(self, t: Track, u: float, v: float, p_W: np.ndarray, pose: Pose2) -> None:
         """Once the floor point of the first sighting has moved `min_shift_px` in the image: the
-        blob followed it (confirmed) or kept its place (an artefact)."""
+        blob followed it (confirmed) or kept its place (an artefact); past `2 min_shift_px` with
+        neither, the reference starts again here (the module docstring)."""
         cfg = self.cfg
         first = self._project(t.p0_W, pose)                 # the first sighting's floor point, now
         shift = math.inf if first is None else math.hypot(first[0] - t.u0, first[1] - t.v0)
@@ -240,6 +257,8 @@ class ArtefactFilter:
             t.confirmed = True
         elif d_fixed <= cfg.gate_px and d_world > 2.0 * cfg.gate_px and not t.confirmed:
             t.artefact = True
+        elif not (t.confirmed or t.artefact) and shift >= 2.0 * cfg.min_shift_px:
+            t.u0, t.v0, t.p0_W = u, v, p_W
 
     def _match(self, u: float, v: float, pose: Pose2, used: set[int]) -> Track | None:
         """The track this image point continues: the nearest, within 3 gates, of its last image

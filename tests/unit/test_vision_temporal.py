@@ -239,3 +239,26 @@ def test_a_near_blob_first_seen_standing_still_or_out_of_view_before_is_reported
         kept, held = filt.step(blobs, pose.stamp, pose)
         reasons += [why for _, why in held]
     assert reasons.count(APPEARED) == 0 and any(t.confirmed for t in filt.tracks)
+
+
+def test_a_box_coming_into_view_from_the_side_is_confirmed_once_it_is_whole():
+    """The robot turns toward a box on its left (the box comes in across the image's left side,
+    its blob cut there), then walks up to it: the cut is no floor point of the box, so the track's
+    reference waits until the blob is whole, and the box is then confirmed and reported."""
+    global BOX_W
+    saved = BOX_W
+    BOX_W = (0.9, 0.45)                                   # 0.46 rad to the left of the start heading
+    try:
+        node = _node()
+        turn = [(0.0, 0.0, -0.6 + 0.02 * k) for k in range(26)]           # -0.6 -> -0.1 rad: the box comes in
+        walk = [(0.012 * k * math.cos(0.46), 0.012 * k * math.sin(0.46), -0.1 + 0.05 * min(k, 11))
+                for k in range(1, 26)]
+        seen = _walk(node, turn + walk, patch=False)
+    finally:
+        BOX_W = saved
+    cut_first = [k for k, (det, _box) in enumerate(seen) if det.obstacle]
+    reported_near = [det for det, _box in seen[len(turn):] if det.obstacle and det.distance_m < 0.8]
+    assert reported_near, f"never reported near; reported frames {cut_first}, counts {node.counts}"
+    det, box = seen[-1]
+    d, _b = truth(box)
+    assert det.obstacle and det.distance_m == pytest.approx(d, rel=0.03)
