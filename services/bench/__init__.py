@@ -25,5 +25,5 @@ TARGETS = {
     "serial_link_use": (">=", 0.95),
     "serial_link_use_9600": (">=", 0.95),
     "serial_link_use_115200": (">=", 0.95),
-    "sim_realtime_factor": (">=", 1.0),
+    "sim_realtime_factor": (">=", 2.0),
 }

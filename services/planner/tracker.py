@@ -6,7 +6,8 @@ cfg)` places that edge in B (`shared.camera.sighting_in_body`: the camera's moun
 camera file) and `ObstacleTracker.look` turns it into a disc in W: the box's unseen depth is
 assumed max(width, `min_depth_m`), the disc's centre half that depth beyond the edge (away from
 the camera), its radius half the base's diagonal, placed with the pose the robot had when the
-frame was taken. `ObstacleMemory` merges the discs: nearer sightings weigh more, an obstacle
+frame was taken. `ObstacleMemory` merges the discs: nearer sightings weigh more in the centre, the radius is
+the largest seen, an obstacle
 counts once seen `confirm_frames` times, an unconfirmed one is forgotten after
 `obstacle_expire_s`, and obstacles left `forget_behind_m` behind on the default path are dropped.
 
@@ -50,8 +51,9 @@ class ObstacleEstimate:
 class ObstacleMemory:
     """Sightings merged into a small set of obstacle discs.
 
-    A sighting within `gate_m + gate_per_m * range` of a remembered centre refines it (weighted
-    mean, weight 1 / (range^2 + weight_floor_m2)); otherwise it starts a new entry. An entry is
+    A sighting within `gate_m + gate_per_m * range` of a remembered centre refines it (the centre:
+    weighted mean, weight 1 / (range^2 + weight_floor_m2); the radius: the largest seen, since a
+    seen width is at most the obstacle's); otherwise it starts a new entry. An entry is
     `confirmed` once seen `confirm` times; an unconfirmed one not seen again within `expire_s`
     is dropped (a false positive of one frame never makes the robot swerve).
     """
@@ -84,7 +86,9 @@ class ObstacleMemory:
             return best
         total = best.weight + w
         best.p_W = (best.p_W * best.weight + p_W * w) / total
-        best.radius_m = (best.radius_m * best.weight + radius_m * w) / total
+        # the largest radius seen: a seen width is at most the obstacle's (a box cut by the image's
+        # side, or seen face on, looks narrower than it is), never more than its base's diagonal
+        best.radius_m = max(best.radius_m, float(radius_m))
         best.weight = total
         best.n_seen += 1
         best.last_seen = now

@@ -130,6 +130,18 @@ def test_obstacle_memory_merges_sightings_and_confirms_after_two():
     assert other is not a and len(mem.items) == 2
 
 
+def test_a_narrower_nearer_sighting_does_not_shrink_a_remembered_obstacle():
+    """A box seen whole from 1.2 m, then near and cut by the image's side (its seen width a part
+    of it): the nearer sighting moves the centre most, but the radius stays the largest seen."""
+    mem = ObstacleMemory(confirm=2)
+    a = mem.add((1.30, 0.02), 0.21, 1.2, 0.0)
+    mem.add((1.28, 0.00), 0.09, 0.5, 0.1)
+    assert a.radius_m == pytest.approx(0.21)
+    assert a.p_W[0] == pytest.approx(1.28, abs=0.005)         # weight 1/(r^2 + 0.05): the near one counts most
+    mem.add((1.29, 0.01), 0.24, 0.9, 0.2)                     # seen on its diagonal: wider
+    assert a.radius_m == pytest.approx(0.24) and len(mem.items) == 1
+
+
 def test_obstacle_memory_forgets_an_unconfirmed_one_frame_sighting():
     mem = ObstacleMemory(confirm=2, expire_s=1.0)
     mem.add((1.0, 0.0), 0.2, 1.0, 0.0)
