@@ -1,11 +1,13 @@
 """What the planner knows about obstacles: sightings turned into discs in W and remembered.
 
 A sighting (`vision/obstacle`) gives the forward ground distance of an obstacle's nearest base
-edge from the camera's ground point, its bearing and its seen width. `sighting_of(det, camera,
+edge from the camera's ground point, its bearing, its seen width, and its bounding box's
+extent on the floor at its lowest row (a box seen corner on has a corner for a base edge, and
+spans about its diagonal). `sighting_of(det, camera,
 cfg)` places that edge in B (`shared.camera.sighting_in_body`: the camera's mount comes from the
 camera file) and `ObstacleTracker.look` turns it into a disc in W: the box's unseen depth is
-assumed max(width, `min_depth_m`), the disc's centre half that depth beyond the edge (away from
-the camera), its radius half the base's diagonal, placed with the pose the robot had when the
+assumed max(width, `min_depth_m`, the bounding box's extent), the disc's centre half that depth
+beyond the edge (away from the camera), its radius half the base's diagonal, placed with the pose the robot had when the
 frame was taken. `ObstacleMemory` merges the discs: nearer sightings weigh more in the centre, the radius is
 the largest seen, an obstacle
 counts once seen `confirm_frames` times, an unconfirmed one is forgotten after
@@ -18,6 +20,7 @@ walk on (`too_close`). Pure logic: no bus, no clock.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Callable
@@ -28,7 +31,7 @@ from services.planner.avoid import KeepOut, path_coords
 from services.planner.config import PlannerConfig
 from services.planner.dead_reckoning import Pose2
 from services.planner.geometry import Polyline
-from shared.camera import CameraFile, sighting_in_body
+from shared.camera import CameraFile, CameraModel, sighting_in_body
 from shared.geometry import rot2
 from shared.messages import ObstacleDetection
 
@@ -113,6 +116,7 @@ class Sighting:
     p_E_B: np.ndarray
     range_m: float
     width_m: float
+    extent_m: float = 0.0        # the bounding box's lateral extent on the floor (bbox_width_m)
 
 
 def sighting_of(det: ObstacleDetection, camera: CameraFile, cfg: PlannerConfig) -> Sighting | None:
@@ -127,7 +131,28 @@ def sighting_of(det: ObstacleDetection, camera: CameraFile, cfg: PlannerConfig) 
     p_E_B = sighting_in_body(dist, det.bearing_rad, camera)
     x, y = float(dist), float(p_E_B[1])
     width = float(det.width_m) if det.width_m is not None and det.width_m > 0.0 else cfg.default_width_m
-    return Sighting(p_E_B, math.hypot(x, y), width)
+    return Sighting(p_E_B, math.hypot(x, y), width, bbox_width_m(det, camera))
+
+
+def bbox_width_m(det: ObstacleDetection, camera: CameraFile) -> float:
+    """The lateral extent on the floor of the detection's bounding box at its lowest row (m).
+    Vision's `width_m` is the width of the base edge it found; a box seen corner on shows a
+    corner there, a few centimetres, while the whole box spans about its diagonal across the
+    image: the obstacle's radius is at least half this. 0 for an empty bbox."""
+    x, y, w, h = (float(v) for v in det.bbox)
+    if w <= 0.0 or h <= 0.0:
+        return 0.0
+    model = _camera_model(camera)
+    v = y + h                                              # the lower edge of the lowest row
+    _xl, y_left = model.ground_point_of(x - 0.5, v)
+    _xr, y_right = model.ground_point_of(x + w - 0.5, v)
+    extent = abs(y_left - y_right)
+    return extent if math.isfinite(extent) else 0.0
+
+
+@functools.lru_cache(maxsize=8)
+def _camera_model(camera: CameraFile) -> CameraModel:
+    return CameraModel(camera)
 
 
 class ObstacleTracker:
@@ -156,7 +181,7 @@ class ObstacleTracker:
         p_E_B = seen.p_E_B
         u = p_E_B - np.array([self.camera.mount_x_m, 0.0])      # from the camera's ground point
         u = u / max(float(np.linalg.norm(u)), 1e-9)
-        depth = max(seen.width_m, self.cfg.min_depth_m)
+        depth = max(seen.width_m, self.cfg.min_depth_m, seen.extent_m)
         p_O_B = p_E_B + u * (0.5 * depth)
         radius = 0.5 * math.hypot(seen.width_m, depth)
         pose = pose_at(det.frame_stamp if det.frame_stamp > 0 else now)

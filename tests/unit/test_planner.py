@@ -142,6 +142,36 @@ def test_a_narrower_nearer_sighting_does_not_shrink_a_remembered_obstacle():
     assert a.radius_m == pytest.approx(0.24) and len(mem.items) == 1
 
 
+def test_a_box_seen_corner_on_gets_the_depth_and_radius_of_its_bounding_box():
+    """Vision's base width of a box seen corner on is its corner, a few centimetres; the box spans
+    about its diagonal across the image. The disc's depth and radius come from that extent."""
+    import dataclasses as dc
+
+    from services.planner.dead_reckoning import Pose2
+    from services.planner.tracker import ObstacleTracker, bbox_width_m
+    from shared.camera import CameraModel
+
+    cam = default_camera()
+    model = CameraModel(cam)
+    diag = 0.30 * math.sqrt(2.0)                                   # a 0.30 m box, 45 deg to the view
+    x_g = 0.8                                                      # its near corner 0.8 m ahead
+    v_row = model.project(np.array([x_g, 0.0, 0.0]))[1]            # the corner's row
+    u_l = model.project(np.array([x_g, diag / 2, 0.0]))[0]
+    u_r = model.project(np.array([x_g, -diag / 2, 0.0]))[0]
+    det = ObstacleDetection(stamp=1.0, seq=1, frame_seq=1, frame_stamp=1.0, obstacle=True, area_px=5000.0,
+                            bbox=np.array([u_l + 0.5, v_row - 60.0, u_r - u_l, 60.0]), distance_m=x_g,
+                            bearing_rad=0.0, width_m=0.03)
+    assert bbox_width_m(det, cam) == pytest.approx(diag, rel=0.05)
+    tracker = ObstacleTracker(PlannerConfig(), cam)
+    tracker.look(det, 1.0, lambda t: Pose2(t, 0.0, 0.0, 0.0))
+    (item,) = tracker.memory.items
+    assert item.radius_m == pytest.approx(0.5 * math.hypot(0.03, diag), rel=0.06)       # 0.21 m: not 0.13
+    p_C = item.p_W[0] - cam.mount_x_m                                # the disc's centre ahead of the camera
+    assert p_C == pytest.approx(x_g + diag / 2, abs=0.03)          # half the diagonal beyond the corner
+    face_on = dc.replace(det, bbox=np.array([u_l + 0.5, v_row - 60.0, 1.0, 60.0]), width_m=0.30)
+    assert bbox_width_m(face_on, cam) < 0.01                        # a narrow bbox changes nothing
+
+
 def test_obstacle_memory_forgets_an_unconfirmed_one_frame_sighting():
     mem = ObstacleMemory(confirm=2, expire_s=1.0)
     mem.add((1.0, 0.0), 0.2, 1.0, 0.0)
