@@ -258,14 +258,19 @@ class FloorModel:
         coef = np.zeros(A.shape[1])
         coef[:3] = c3
         sigma = MIN_SIGMA
+        r = None
         for _ in range(PASSES):
             if np.count_nonzero(keep) < A.shape[1] + 2:
                 break
             coef = _wls_kept(self.N_all, self.At, A, z, base, keep, self.ridge)
             r = z - A @ coef
             sigma = max(_robust_sigma(r[keep]), MIN_SIGMA / OUTLIER_SIGMAS)
+            kept = keep
             keep = (r >= -max(OUTLIER_SIGMAS * sigma, MIN_SIGMA)) & (r <= max(2.0 * OUTLIER_SIGMAS * sigma, MIN_SIGMA))
-        r = z - A @ coef
+            if np.array_equal(keep, kept):
+                break                # (converged: another pass would fit the same cells again)
+        if r is None:
+            r = z - A @ coef
         logB = cv2.resize((coef.astype(np.float32) @ self.Phi).reshape(self.size8[1], self.size8[0]), self.size4,
                           interpolation=cv2.INTER_LINEAR)
         # 3. far rows: their own levels

@@ -154,6 +154,7 @@ class Blob:
     contour: np.ndarray = field(repr=False, default_factory=lambda: np.zeros((0, 2), np.int32))
     v_edge: float = 0.0                      # image row of the base edge (continuous; the distance's row)
     edge_px: float | None = None             # robust method: width of the step at its base (far side if cut)
+    side_px: float | None = None             # robust method: width of the step across its sides (the sharper)
     height_m: float | None = None            # robust method: height of a box at the base that tall
     rejected: str = ""                       # robust method: why it is not an obstacle ("" = it is)
 

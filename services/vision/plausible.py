@@ -52,8 +52,11 @@ def _rect(k: int) -> np.ndarray:
     return _RECTS[k]
 REFINE_ROWS = 10          # rows above and below the mask's base searched for the half-contrast edge
 REFINE_MAX_SHIFT_PX = 6.0
-BASE_BAND_PX = 5          # robust method: the base's columns reach this close to its lowest row
-MIN_OUTLINE_PX = 12       # fewer outline pixels than this: the step cannot be measured (not checked)
+BASE_BAND_PX = 5          # robust method: the base is looked for this close to its lowest row, or
+BASE_SEARCH_SHARE = 0.33  # ... within this share of its height (a thin streak below it, a leg's shadow, ends few columns a row)
+STEP_RUN_PX = 8           # a straight base's step of a row: a run at least this long (and a quarter of the base)
+MIN_SIDE_ROWS = 12        # a blob fewer rows high: its sides are too short to measure (not checked; a far
+                          # box's few rows cross its top and side faces as much as its vertical edges)
 EDGE_WINDOW_PX = 12       # the step's profile: this far inside and outside the boundary (px)
 EDGE_MAX_COLS = 64        # at most this many columns measured
 EDGE_GROUPS = 8           # the boundary's columns in this many groups
@@ -62,6 +65,7 @@ CUT_NEAREST_M = 0.05      # a blob cut by the last row: its base as near as this
 CUT_EDGE_SHARE = 0.5     # a blob cut by the image's last row: its far side must be this much sharper
 CUT_EDGE_QUANTILE = 0.5  # ... and this quantile of its groups' widths (a box's top edge is sharp all along,
                          #     a shadow's far side only where it crosses a seam or a grout line)
+SIDE_QUANTILE = 0.5      # a blob's sides: the median of their groups' widths (a box's vertical edge is sharp all along)
 _EDGE_D = np.arange(-EDGE_WINDOW_PX, EDGE_WINDOW_PX + 1)      # edge_width's samples: px outside the boundary
 _EDGE_IN, _EDGE_OUT = _EDGE_D <= 0, _EDGE_D > 0
 
@@ -157,35 +161,55 @@ class Checks:
         # would be a few columns), so the base is the densest 3-row band of the columns' lowest
         # pixels within BASE_BAND_PX of the blob's lowest row (the lowest of those nearly as dense)
         # (speed: `local` is 0 or 255, so argmax finds each column's first blob pixel; each
-        # column's first and last are found once here, and edge_width takes them)
+        # column's first and last are found once here, and step_widths takes them)
         has = local.any(axis=0)
         top_all = np.argmax(local, axis=0)
         low_all = bh - 1 - np.argmax(local[::-1], axis=0)
         low = np.where(has, low_all, -10)
         # the columns whose lowest pixel is in each row (3-row sums of them below: the counts)
-        per_row = np.bincount(low_all[has], minlength=bh + 1)
-        counts = [(int(per_row[max(r - 1, 0):r + 2].sum()), r)
-                  for r in range(bh - 1, max(bh - 1 - BASE_BAND_PX, -1), -1)]
-        top_count = max(counts)[0] if counts else 0
+        pad = np.zeros(bh + 2, np.int64)
+        pad[1:] = np.bincount(low_all[has], minlength=bh + 1)[:bh + 1]
+        c3 = pad[:-2] + pad[1:-1] + pad[2:]                          # c3[r]: rows r - 1 .. r + 1
+        rs = np.arange(bh - 1, max(bh - 1 - max(BASE_BAND_PX, int(BASE_SEARCH_SHARE * bh)), -1), -1)
+        counts = c3[rs]                                              # from the lowest row up
+        top_count = int(counts.max())
         if np.count_nonzero(low == bh - 1) >= 0.6 * top_count:                      # a clean, straight base
             cols = np.flatnonzero(low >= bh - cfg.base_band_px) + bx
+            # a straight base a pixel off the image's rows (blur, the JPEG's blocks) steps up by a
+            # row in long runs: those runs are the base too (a side face's base rises a row every
+            # few columns: its runs are short)
+            up = np.flatnonzero(np.diff(np.concatenate(([0], (low == bh - 1 - cfg.base_band_px).astype(np.int8), [0]))))
+            long_runs = [(a, b) for a, b in zip(up[::2], up[1::2]) if b - a >= max(STEP_RUN_PX, cols.size // 4)]
+            if long_runs:
+                cols = np.sort(np.concatenate([cols] + [np.arange(a, b) + bx for a, b in long_runs]))
         else:
-            r_best = next((r for c, r in counts if c >= 0.8 * top_count), bh - 1)  # the lowest dense band
+            dense = np.flatnonzero(counts >= 0.8 * top_count)
+            r_best = int(rs[dense[0]]) if dense.size else bh - 1                   # the lowest dense band
             cols = np.flatnonzero(np.abs(low - r_best) <= max(1, cfg.base_band_px - 1)) + bx
         # the edge is measured where the base is lowest (a turned box's base slopes up from its
         # nearest corner): the base columns within a row of the lowest of them
         low_cols = cols[low[cols - bx] >= low[cols - bx].max() - 1] if cols.size else cols
-        v_edge = self.base_edge(gray, local, bbox, low_cols) if cfg.refine_base else None
+        # (the base's row: the lowest of its columns' lowest pixels, maybe above a streak below it)
+        base_v = by + int(low[low_cols - bx].max()) if low_cols.size else by + bh - 1
+        v_edge = self.base_edge(gray, bbox, low_cols, base_v) if cfg.refine_base else None
+        if v_edge is None and base_v < by + bh - 1:
+            v_edge = base_v + 0.5                       # the lower edge of the base's row
         b = geo.blob(area, bbox, centroid, cols, contour, v_edge)
         if b is None:
             return None
         if cfg.max_edge_px > 0:
             # a box's base is a step, a shadow's edge a ramp; the robot's own shadow has the
             # image's last row for a base: its far side, then, must be sharper still
-            b.edge_px = self.edge_width(gray, bbox, first_row, b.base_cut, np.flatnonzero(has), top_all, low_all)
+            # a box's sides are its vertical edges, steps as sharp as its base; a darker patch of
+            # the floor (a plank's tone in a dim corner, a shadow on it) ends in a ramp of light
+            # or along a slanting seam, which a row crosses over many pixels
+            b.edge_px, b.side_px = self.step_widths(gray, bbox, first_row, b.base_cut, has, top_all, low_all, local)
             limit = cfg.max_edge_px * (CUT_EDGE_SHARE if b.base_cut else 1.0)
             if b.edge_px is not None and b.edge_px > limit:
                 b.rejected = f"soft {'far side' if b.base_cut else 'base'}: a {b.edge_px:.1f} px ramp"
+                return b
+            if b.side_px is not None and b.side_px > limit:
+                b.rejected = f"soft sides: a {b.side_px:.1f} px ramp"
                 return b
         if cfg.min_height_m > 0:
             # (a blob cut by the last row stands nearer than the view's edge, as near as the
@@ -216,39 +240,47 @@ class Checks:
         return m.h - distance_m * (s + y * c) / den
 
     # -- the outline's step
-    def edge_width(self, gray: np.ndarray, bbox, first_row: int, far_side: bool, cols: np.ndarray,
-                   top_all: np.ndarray, low_all: np.ndarray) -> float | None:
-        """How wide (px) the step is across the blob's near side: its base (the lowest blob
-        pixel of each column and the floor below it), or, for a blob cut by the image's last
-        row, its far side (the highest blob pixel of each column and what is above it). The
-        columns are taken in up to EDGE_GROUPS groups of neighbours; each group's mean vertical
-        profile across the boundary gives the rows over which it rises from 20 % to 80 % of its
-        step; the blob's width is the EDGE_QUANTILE of its groups' (a part of the boundary on a
-        texture line or in a box's contact shadow does not decide). None when it cannot be
-        measured. `cols`: the blob's columns (in its bounding box); `top_all`, `low_all`: the
-        first and last blob row of each column of the bounding box."""
+    def step_widths(self, gray: np.ndarray, bbox, first_row: int, far_side: bool, has: np.ndarray,
+                    top_all: np.ndarray, low_all: np.ndarray, local: np.ndarray | None = None
+                    ) -> tuple[float | None, float | None]:
+        """How wide (px) the step is across the blob's outline: (its near side, its sides).
+
+        The near side is its base (the lowest blob pixel of each column and the floor below it),
+        or, for a blob cut by the image's last row, its far side (the highest blob pixel of each
+        column and what is above it). The sides (when `local`, the blob's filled mask in its
+        bounding box, is given, and the blob is at least MIN_SIDE_ROWS high) are its first and last
+        pixel of each row and the floor to the left and to the right of them; a side on the
+        image's border has no floor beyond it and is not measured. Each boundary's lines (columns or rows; the middle 80 %, at most EDGE_MAX_COLS)
+        are taken in up to EDGE_GROUPS groups of neighbours; each group's mean profile across the
+        boundary gives the pixels over which it rises from 20 % to 80 % of its step; a boundary's
+        width is a quantile of its groups' widths (EDGE_QUANTILE for a base: a part of it on a
+        texture line or in a box's contact shadow does not decide; CUT_EDGE_QUANTILE for a far
+        side; SIDE_QUANTILE for a side), and the sides' width the sharper of the two (one may
+        touch a shadow or another dark thing). None when it cannot be measured. `has`: the
+        columns of the bounding box the blob has; `top_all`, `low_all`: the first and last blob
+        row of each of them. All boundaries are measured in one pass (speed)."""
         bx, by, bw, bh = bbox
-        H = gray.shape[0]
-        if cols.size < 3:
-            return None
-        q = cols.size // 10
-        cols = cols[q:cols.size - q]                                   # the middle 80 % of the columns
-        if cols.size > EDGE_MAX_COLS:
-            cols = cols[_spread(cols.size, EDGE_MAX_COLS)]
-        top, low = top_all[cols], low_all[cols]                        # first and last blob row of each
-        height = low - top + 1
-        # the samples in their order inside -> outside: d is the distance outside the boundary (px)
-        d = _EDGE_D
-        if far_side:  # far side: outside above, the blob below
-            rows = (by + top)[:, None] - d[None, :]
-        else:         # base: the blob above, outside below
-            rows = (by + low)[:, None] + d[None, :]
-        valid = (rows >= first_row) & (rows < H) & (_EDGE_OUT[None, :] | (-d[None, :] < height[:, None]))
+        H, W = gray.shape
+        specs = [self._lines(np.flatnonzero(has), top_all, low_all, by, bx, not far_side, True,
+                             H, W, first_row, CUT_EDGE_QUANTILE if far_side else EDGE_QUANTILE)]
+        if local is not None and bh >= MIN_SIDE_ROWS:
+            rows = local.any(axis=1)
+            first = np.argmax(local, axis=1)
+            last = bw - 1 - np.argmax(local[:, ::-1], axis=1)
+            r = np.flatnonzero(rows)
+            specs.append(self._lines(r, first, last, bx, by, False, False, H, W, first_row, SIDE_QUANTILE))
+            specs.append(self._lines(r, first, last, bx, by, True, False, H, W, first_row, SIDE_QUANTILE))
+        got = [s for s in specs if s is not None]
+        if not got:
+            return None, None
+        idx = np.concatenate([s[0] for s in got]) if len(got) > 1 else got[0][0]
+        valid = np.concatenate([s[1] for s in got]) if len(got) > 1 else got[0][1]
+        offsets = np.cumsum([0] + [s[0].shape[0] for s in got])
+        starts = np.concatenate([s[2] + o for s, o in zip(got, offsets)])
+        n_groups = [s[2].size for s in got]
         # (np.take on flat indices: the same pixels as gray[rows, cols], a third of the time)
-        prof = np.take(gray, np.clip(rows, 0, H - 1) * gray.shape[1] + (bx + cols)[:, None]).astype(np.float32)
-        # groups of neighbouring columns: each group's mean profile
-        n_groups = min(EDGE_GROUPS, cols.size // 3)
-        starts = _group_starts(cols.size, n_groups)
+        prof = np.take(gray, idx).astype(np.float32)
+        # groups of neighbouring lines: each group's mean profile
         cnt = np.add.reduceat(valid.astype(np.float32), starts, axis=0)
         tot = np.add.reduceat(prof * valid, starts, axis=0)
         have = cnt > 0
@@ -262,8 +294,6 @@ class Checks:
         hi_m = out_m & (rank_out <= 3)
         n_lo, n_hi = lo_m.sum(axis=1), hi_m.sum(axis=1)
         ok = (ins_m.sum(axis=1) >= 3) & (out_m.sum(axis=1) >= 3)
-        if not ok.any():
-            return None
         lo = (pz * lo_m).sum(axis=1) / np.maximum(n_lo, 1)
         hi = (pz * hi_m).sum(axis=1) / np.maximum(n_hi, 1)
         step = hi - lo
@@ -273,17 +303,54 @@ class Checks:
         rises = ok & (step > 2.0) & (qn[:, -1] >= 0.8) & (np.min(np.where(have, qn, 2.0), axis=1) <= 0.2)
         inner = ((qn > 0.2) & (qn < 0.8) & have).sum(axis=1) + 1.0
         widths = np.where(rises, inner, math.inf)
-        w = np.sort(widths[ok])
-        qe = CUT_EDGE_QUANTILE if far_side else EDGE_QUANTILE
-        return float(w[min(int(qe * w.size), w.size - 1)])                     # inf stays inf
+        out: list[float | None] = []
+        g0 = 0
+        for s, n in zip(got, n_groups):
+            w = np.sort(widths[g0:g0 + n][ok[g0:g0 + n]])
+            g0 += n
+            out.append(float(w[min(int(s[3] * w.size), w.size - 1)]) if w.size else None)   # inf stays inf
+        it = iter(out)
+        res = [next(it) if s is not None else None for s in specs]
+        near = res[0]
+        sides = [w for w in res[1:] if w is not None]
+        return near, (min(sides) if sides else None)
+
+    @staticmethod
+    def _lines(lines: np.ndarray, first: np.ndarray, last: np.ndarray, at: int, fixed0: int, outward_plus: bool,
+               vertical: bool, H: int, W: int, first_row: int, quantile: float):
+        """One boundary's samples: (flat pixel indices (n, 2 EDGE_WINDOW_PX + 1), valid, group
+        starts, quantile), or None (fewer than 3 lines). `lines`: the blob's lines (columns of its
+        bounding box for a vertical profile, rows for a horizontal one); `first`, `last`: the
+        blob's first and last pixel along each line (relative to `at`, the box's origin along the
+        profile); `fixed0`: the box's origin across it; `outward_plus`: outside is past `last`
+        (below, to the right), else before `first` (above, to the left). In the order inside ->
+        outside: d is the distance outside the boundary (px)."""
+        if lines.size < 3:
+            return None
+        q = lines.size // 10
+        lines = lines[q:lines.size - q]                                # the middle 80 % of the lines
+        if lines.size > EDGE_MAX_COLS:
+            lines = lines[_spread(lines.size, EDGE_MAX_COLS)]
+        f, la = first[lines], last[lines]
+        extent = la - f + 1
+        d = _EDGE_D
+        pos = ((at + la)[:, None] + d[None, :]) if outward_plus else ((at + f)[:, None] - d[None, :])
+        inside = _EDGE_OUT[None, :] | (-d[None, :] < extent[:, None])
+        fixed = (fixed0 + lines)[:, None]
+        if vertical:
+            valid = (pos >= first_row) & (pos < H) & inside
+            idx = np.clip(pos, 0, H - 1) * W + fixed
+        else:
+            valid = (pos >= 0) & (pos < W) & inside
+            idx = fixed * W + np.clip(pos, 0, W - 1)
+        return idx, valid, _group_starts(lines.size, min(EDGE_GROUPS, lines.size // 3)), quantile
 
     # -- the base edge, measured
-    def base_edge(self, gray: np.ndarray, local: np.ndarray, bbox, cols: np.ndarray) -> float | None:
-        """Row (continuous) of the base edge at half contrast, or None (base on the last rows,
-        no clear step)."""
+    def base_edge(self, gray: np.ndarray, bbox, cols: np.ndarray, base_v: int) -> float | None:
+        """Row (continuous) of the base edge at half contrast near the base's row `base_v` (over
+        its columns `cols`), or None (base on the last rows, no clear step)."""
         bx, by, bw, bh = bbox
         H = gray.shape[0]
-        base_v = by + bh - 1
         if base_v >= H - 3 or cols.size == 0:
             return None
         lo, hi = int(cols.min()), int(cols.max())
