@@ -33,16 +33,18 @@ with the odometry pose of its frame, and decides:
   reported while its track lives. A blob coming in from the image's side as the robot turns
   was out of view then and is judged as above.
 
-A track's reference (the first sighting) is a floor point of the obstacle only when the blob is
-whole in the image's width. While the blob is cut by the image's left or right side (a box coming
-into view as the robot turns) the middle of its base is the cut, not the box, and the reference
-moves on with every sighting; it is fixed once the blob is whole. And when the first sighting's
+A blob cut by the image's left or right side (a box coming into view as the robot turns, or
+passed close by) has the cut for one end of its base, not the box: its tracked point is the other
+end, the corner of the box's base that is in view, which moves as the floor does. When a track's
+blob goes from cut to whole or back, its point is another one, and its reference (the first
+sighting) starts again there. And when the first sighting's
 floor point has moved `2 min_shift_px` and the blob has neither followed it nor kept its place (the
 reference was not a floor point of the obstacle: partly hidden, or merged with another blob for a
 while), the reference starts again at the latest sighting: a real obstacle is then confirmed a
 few centimetres of walking later, and a patch fixed in the image is still one.
 
-Which point of a blob: the middle of its base at the base edge's row; for a blob cut by the
+Which point of a blob: the middle of its base at the base edge's row (the end of the base away
+from the cut, for a blob cut by one of the image's sides; none for a blob cut by both); for a blob cut by the
 image's last row (its base is out of view: the robot's own shadow is one), the middle of its far
 side (its top row), taken as a floor point too: what matters is where a floor point there would
 go (not judged, and reported, when that row is within CUT_TOP_MARGIN_PX of the horizon: a box as
@@ -124,6 +126,7 @@ class Track:
     artefact: bool = False     # it kept its place in the image
     saw_motion: bool = False   # the robot moved while it was tracked
     appeared: bool = False     # first seen near, where the floor had been in view and clear
+    cut_side: int = 0          # the blob's cut by the image's sides when the reference was taken (_cut_side)
 
 
 @dataclass
@@ -141,7 +144,10 @@ class ArtefactFilter:
 
     def point_of(self, blob) -> tuple[float, float] | None:
         """The image point tracked for a blob (module docstring); None when it is not judged."""
-        u = 0.5 * (blob.base_u[0] + blob.base_u[1])
+        side = self._cut_side(blob)
+        if side == 2:
+            return None                              # cut by both sides: no end of it is in view
+        u = {-1: float(blob.base_u[1]), 1: float(blob.base_u[0])}.get(side, 0.5 * (blob.base_u[0] + blob.base_u[1]))
         if blob.base_cut:
             v = float(blob.bbox[1]) - 0.5
             return (u, v) if v >= self.model.v_horizon + CUT_TOP_MARGIN_PX else None
@@ -199,12 +205,13 @@ class ArtefactFilter:
             u, v = point
             track = self._match(u, v, pose, used)
             if track is None:
-                track = Track(u, v, p_W, u, v, p_W, pose, stamp)
+                track = Track(u, v, p_W, u, v, p_W, pose, stamp, cut_side=self._cut_side(b))
                 track.appeared = recently and self._appeared(b, u, v, p_W, before)
                 self.tracks.append(track)
             else:
-                if self._side_cut(b):
-                    track.u0, track.v0, track.p0_W = u, v, p_W     # no floor point of the obstacle yet
+                side = self._cut_side(b)
+                if side != track.cut_side:                          # another point of the blob: start again
+                    track.u0, track.v0, track.p0_W, track.cut_side = u, v, p_W, side
                 else:
                     self._judge(track, u, v, p_W, pose)
                 track.u, track.v, track.p_W, track.pose, track.last = u, v, p_W, pose, stamp
@@ -238,9 +245,11 @@ class ArtefactFilter:
         in_view = 0.0 <= then[0] <= m.width - 1 and m.v_horizon + CUT_TOP_MARGIN_PX <= then[1] <= m.height - 2
         return in_view and math.hypot(then[0] - u, then[1] - v) >= cfg.min_shift_px
 
-    def _side_cut(self, blob) -> bool:
+    def _cut_side(self, blob) -> int:
+        """-1: the blob is cut by the image's left side, +1 by its right side, 0 by neither, 2 both."""
         x, _y, w, _h = blob.bbox
-        return x <= 0 or x + w >= self.model.width
+        left, right = x <= 0, x + w >= self.model.width
+        return 2 if left and right else -1 if left else 1 if right else 0
 
     def _judge(self, t: Track, u: float, v: float, p_W: np.ndarray, pose: Pose2) -> None:
         """Once the floor point of the first sighting has moved `min_shift_px` in the image: the

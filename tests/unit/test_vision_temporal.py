@@ -262,3 +262,21 @@ def test_a_box_coming_into_view_from_the_side_is_confirmed_once_it_is_whole():
     det, box = seen[-1]
     d, _b = truth(box)
     assert det.obstacle and det.distance_m == pytest.approx(d, rel=0.03)
+
+
+def test_a_box_cut_by_the_images_side_while_walked_past_is_confirmed_by_its_corner_in_view():
+    """A box ahead and to the right, cut by the image's right side as the robot walks on: the
+    end of its base away from the cut is a corner of the box, which moves as the floor does, so
+    the box is confirmed and reported while it is near, cut all along."""
+    global BOX_W
+    saved = BOX_W
+    BOX_W = (0.95, -0.55)
+    try:
+        node = _node()
+        seen = _walk(node, [(0.012 * k, 0.0, 0.0) for k in range(30)], patch=False)
+    finally:
+        BOX_W = saved
+    cut = [k for k, (det, _box) in enumerate(seen) if det.obstacle and det.bbox[0] + det.bbox[2] >= CAM.width]
+    assert len(cut) >= 10                                      # it was cut by the side, and seen
+    near = [det for det, _box in seen[-12:] if det.distance_m is not None and det.distance_m < 0.8]
+    assert near and all(det.obstacle for det in near), node.counts
