@@ -36,15 +36,16 @@ with the odometry pose of its frame, and decides:
 A blob cut by the image's left or right side (a box coming into view as the robot turns, or
 passed close by) has the cut for one end of its base, not the box: its tracked point is the other
 end, the corner of the box's base that is in view, which moves as the floor does. When a track's
-blob goes from cut to whole or back, its point is another one, and its reference (the first
-sighting) starts again there. And when the first sighting's
+blob goes from cut to whole or back, its point is another one: its reference (the first
+sighting) starts again there, and an "artefact" verdict on the old point is dropped. And when the first sighting's
 floor point has moved `2 min_shift_px` and the blob has neither followed it nor kept its place (the
 reference was not a floor point of the obstacle: partly hidden, or merged with another blob for a
 while), the reference starts again at the latest sighting: a real obstacle is then confirmed a
 few centimetres of walking later, and a patch fixed in the image is still one.
 
 Which point of a blob: the middle of its base at the base edge's row (the end of the base away
-from the cut, for a blob cut by one of the image's sides; none for a blob cut by both); for a blob cut by the
+from the cut, for a blob cut by one of the image's sides: it may be confirmed there, never called
+fixed, since that end may still be the cut); for a blob cut by the
 image's last row (its base is out of view: the robot's own shadow is one), the middle of its far
 side (its top row), taken as a floor point too: what matters is where a floor point there would
 go (not judged, and reported, when that row is within CUT_TOP_MARGIN_PX of the horizon: a box as
@@ -145,8 +146,6 @@ class ArtefactFilter:
     def point_of(self, blob) -> tuple[float, float] | None:
         """The image point tracked for a blob (module docstring); None when it is not judged."""
         side = self._cut_side(blob)
-        if side == 2:
-            return None                              # cut by both sides: no end of it is in view
         u = {-1: float(blob.base_u[1]), 1: float(blob.base_u[0])}.get(side, 0.5 * (blob.base_u[0] + blob.base_u[1]))
         if blob.base_cut:
             v = float(blob.bbox[1]) - 0.5
@@ -212,6 +211,7 @@ class ArtefactFilter:
                 side = self._cut_side(b)
                 if side != track.cut_side:                          # another point of the blob: start again
                     track.u0, track.v0, track.p0_W, track.cut_side = u, v, p_W, side
+                    track.artefact = False                          # judged on the other point
                 else:
                     self._judge(track, u, v, p_W, pose)
                 track.u, track.v, track.p_W, track.pose, track.last = u, v, p_W, pose, stamp
@@ -264,8 +264,8 @@ class ArtefactFilter:
         d_world = math.inf if first is None else math.hypot(u - first[0], v - first[1])
         if d_world <= cfg.gate_px + 0.1 * shift and d_fixed > cfg.gate_px:
             t.confirmed = True
-        elif d_fixed <= cfg.gate_px and d_world > 2.0 * cfg.gate_px and not t.confirmed:
-            t.artefact = True
+        elif d_fixed <= cfg.gate_px and d_world > 2.0 * cfg.gate_px and not t.confirmed and t.cut_side in (0, 2):
+            t.artefact = True                      # (the end of a blob cut by one side may be its cut)
         elif not (t.confirmed or t.artefact) and shift >= 2.0 * cfg.min_shift_px:
             t.u0, t.v0, t.p0_W = u, v, p_W
 
