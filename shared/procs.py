@@ -61,8 +61,9 @@ except (OSError, AttributeError):
 _SIGTERM = int(signal.SIGTERM)
 
 
-def _die_with_parent() -> None:
-    """preexec_fn: SIGTERM this child when the parent dies (Linux); a no-op elsewhere."""
+def die_with_parent() -> None:
+    """preexec_fn: SIGTERM this child when its parent dies (Linux; strictly, when the thread that
+    started it ends, so start it from a thread that waits for it); a no-op elsewhere."""
     if _PRCTL is not None:
         _PRCTL(_PR_SET_PDEATHSIG, _SIGTERM, 0, 0, 0)
 
@@ -118,7 +119,7 @@ class Children:
         else:
             out, err = stdout, None
         proc = subprocess.Popen(argv, cwd=cwd or ROOT, env=full_env, stdout=out, stderr=err,
-                                stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=_die_with_parent)
+                                stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=die_with_parent)
         child = Child(name, list(argv), proc, log_path)
         if piped:
             child.reader = threading.Thread(target=_relay, args=(child, prefix_to), daemon=True,
