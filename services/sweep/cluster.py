@@ -23,6 +23,7 @@ import logging
 import os
 import re
 import shutil
+import signal
 import socket
 import tempfile
 import time
@@ -158,11 +159,16 @@ def connect(address: str):
     """ray, connected to the cluster at `address`; ClusterError (one line) when it cannot be."""
     ray = import_ray()
     probe(address)
+    on_term = signal.getsignal(signal.SIGTERM)
     try:
         ray.init(address=address, logging_level=logging.WARNING, log_to_driver=False)
     except (ConnectionError, RuntimeError, ValueError, TimeoutError) as exc:
         first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
         raise ClusterError(f"--ray {address}: cannot join the cluster: {first}") from None
+    finally:
+        # Ray's core worker takes SIGTERM over (it would end the process at once): the sweep's own
+        # handler again, so a stopped sweep cancels its tasks and says so
+        signal.signal(signal.SIGTERM, on_term)
     return ray
 
 

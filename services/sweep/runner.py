@@ -135,17 +135,17 @@ def run_one(job: Job, settings: RunSettings, runs: Path, token: str, live: Live)
                                     preexec_fn=die_with_parent)
             live.add(proc)
             try:
-                stdout, _ = proc.communicate(timeout=limit_s)
-            except subprocess.TimeoutExpired:
-                _kill_group(proc)
-                proc.communicate()
-                result = {"error": f"no result within the run's limit of {limit_s:.0f} s (wall clock)"}
-                continue
+                stdout = _wait(proc, time.monotonic() + limit_s)
             except BaseException:                   # interrupted (a Ray task cancelled): the run goes too
                 _kill_group(proc)
                 raise
             finally:
                 live.remove(proc)
+            if stdout is None:
+                _kill_group(proc)
+                proc.communicate()
+                result = {"error": f"no result within the run's limit of {limit_s:.0f} s (wall clock)"}
+                continue
         lines = [ln for ln in stdout.splitlines() if ln.strip().startswith("{")]
         try:
             result = json.loads(lines[-1]) if lines else {}
@@ -163,6 +163,17 @@ def run_one(job: Job, settings: RunSettings, runs: Path, token: str, live: Live)
             "result": result, "result_file": str(result_file), "log": str(log_file),
             "run_record": str(run_record) if run_record.exists() else None,
             "recording": str(mcap) if mcap.exists() else None, "elapsed_s": round(time.monotonic() - t0, 2)}
+
+
+def _wait(proc: subprocess.Popen, deadline: float) -> str | None:
+    """The run's stdout once it ends; None at the deadline. In half-second slices, so that an
+    exception raised in this thread from outside (Ray's cancel of a task) lands at once."""
+    while True:
+        try:
+            return proc.communicate(timeout=max(0.0, min(0.5, deadline - time.monotonic())))[0]
+        except subprocess.TimeoutExpired:
+            if time.monotonic() >= deadline:
+                return None
 
 
 def _kill_group(proc: subprocess.Popen) -> None:
