@@ -12,7 +12,7 @@ venv: $(STAMP)
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[full,study,test]'
+	$(PY) -m pip install --quiet -e '.[full,study,test,cluster]'
 	touch $(STAMP)
 
 # Lint (ruff, the rule set in pyproject.toml) and the type check of shared/ (mypy): seconds.
@@ -20,7 +20,8 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/mypy
 
-# Representative suite: lint first, then everything but the tests marked slow.
+# Representative suite: lint first, then everything but the tests marked slow (a short local
+# sweep and a sweep on a two-node Ray cluster on loopback among them).
 test: $(STAMP) lint
 	$(PY) -m pytest -m "not slow" tests
 

@@ -114,10 +114,10 @@ def lost(job: Job, exc: BaseException, tries: int, runs: Path, elapsed_s: float)
     text = re.sub(r"\x1b\[[0-9;]*m", "", str(exc)).strip()
     if isinstance(exc, _ray_task_error()):
         what, cause = "failed on its node", getattr(exc, "cause", None)
-        detail = f"{type(cause).__name__}: {cause}" if cause is not None else text.splitlines()[-1:]
+        detail = f"{type(cause).__name__}: {cause}" if cause is not None else (text.splitlines() or [""])[-1]
     else:
         what, detail = f"was lost after {tries} tries", f"{type(exc).__name__}: {(text.splitlines() or [''])[0]}"
-    result = {"error": f"ray: the run's task {what} ({str(detail)[:300]})"}
+    result = {"error": f"ray: the run's task {what} ({detail[:300]})"}
     result_file, log = runs / f"{job.name}.json", runs / f"{job.name}.log"
     result_file.write_text(json.dumps(result) + "\n")
     log.write_text(f"sweep: the Ray task of {job.file} {what}:\n{text}\n")

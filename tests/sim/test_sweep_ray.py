@@ -28,8 +28,9 @@ from pathlib import Path
 import pytest
 
 from services.courses.__main__ import write_courses
-from services.sweep.cluster import materialize, pack
+from services.sweep.cluster import lost, materialize, pack
 from services.sweep.runner import collect
+from services.sweep.summary import summarize
 from shared.procs import free_port
 from tests.conftest import ROOT
 
@@ -192,6 +193,29 @@ def test_a_texture_image_travels_with_its_scenario(tmp_path):
     (again,) = collect([str(there.file)])                          # loads as a scenario on the node
     assert again.texture == (tmp_path / "node" / "floor.png").resolve() and again.texture.read_bytes() == png
     assert (again.name, again.duration_s) == (job.name, job.duration_s)
+
+
+@needs_ray
+def test_a_task_ray_gave_up_on_is_an_error_with_its_files(tmp_path):
+    import ray.exceptions
+
+    src = tmp_path / "s.toml"
+    src.write_text('name = "s"\nduration_s = 5.0\n[robot]\nstart = [0.0, 0.0, 0.0]\n[goal]\nposition = [1.0, 0.0]\n')
+    (job,) = collect([str(src)])
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    gone = lost(job, ray.exceptions.WorkerCrashedError(), 4, runs, 12.0)
+    assert gone["result"]["error"].startswith("ray: the run's task was lost after 4 tries (WorkerCrashedError: ")
+    assert json.loads((runs / "s.json").read_text()) == gone["result"] and "lost after 4 tries" in (runs / "s.log").read_text()
+    try:
+        raise ValueError("boom")
+    except ValueError as exc:
+        raised = ray.exceptions.RayTaskError("run_packed", "Traceback ...\nValueError: boom", exc)
+    failed = lost(job, raised, 4, runs, 1.0)
+    assert failed["result"]["error"] == "ray: the run's task failed on its node (ValueError: boom)"
+    s = summarize([gone, failed])
+    assert (s["runs"], s["succeeded"], s["errors"]) == (2, 0, 2)
+    assert [f["reason"] for f in s["failures"]] == [f"error: {gone['result']['error']}", f"error: {failed['result']['error']}"]
 
 
 @needs_ray
