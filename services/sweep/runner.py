@@ -1,8 +1,8 @@
 """The runs of a sweep, either mode: which files (collect), one run in its own process group
 (run_one), the progress line and the summary of the finished runs (finish).
 
-A run is `hexapod sim --scenario FILE --json` in its own session with its own robot id
-(`sweep<token>-<k>-<attempt>`) and so its own router on a port the kernel gives it; a run that
+A run is `hexapod sim --scenario FILE --json` in its own session, with its own router on a port
+the kernel gives it and its own robot id (`sweep<token>-<k>-<attempt>`); a run that
 could not run is run again (RunSettings.retries); its files go to one folder (the local mode's
 --out/runs, or a Ray task's temporary folder on its node, services/sweep/cluster.py).
 """
