@@ -72,7 +72,11 @@ def run_packed(packed: dict, settings: RunSettings, token: str) -> dict:
     from services.sweep.summary import verdict
 
     ctx = ray.get_runtime_context()
-    work = Path(tempfile.mkdtemp(prefix=f"hexapod-sweep-{packed['name']}-"))
+    # under the node's Ray folder (--temp-dir, /tmp/ray by default): what a task killed with its
+    # worker could not remove lies beside Ray's own logs and goes with them
+    under = Path(ctx.get_temp_dir()) / "hexapod-sweep"
+    under.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix=f"{packed['name']}-", dir=under))
     try:
         job = materialize(packed, work / "in")
         (work / "runs").mkdir()
