@@ -250,7 +250,8 @@ def _cancel(ray, pending: list) -> None:
     group), then, for what is still there after 20 s, its worker killed."""
     for ref in pending:
         ray.cancel(ref)
-    if pending:
-        ray.wait(pending, num_returns=len(pending), timeout=20.0)
-    for ref in pending:
+    if not pending:
+        return
+    _, still = ray.wait(pending, num_returns=len(pending), timeout=20.0)
+    for ref in still:                               # only those not finished: a finished task is left alone
         ray.cancel(ref, force=True)

@@ -285,7 +285,7 @@ def test_a_sweep_on_a_two_node_loopback_cluster(tmp_path, cluster):
     assert len(_pids(robot)) >= 6, "the two runs never got under way"
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=90)
-    assert proc.returncode == 130 and "interrupted" in err, err[-2000:]
+    assert proc.returncode == 130 and "interrupted" in err, (proc.returncode, err[:3000], err[-1500:])
     deadline = time.monotonic() + 30.0
     while time.monotonic() < deadline and _pids(robot):
         time.sleep(0.3)
