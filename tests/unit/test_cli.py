@@ -16,7 +16,7 @@ HEXAPOD = str(Path(sys.executable).with_name("hexapod"))
 COMMAND_NAMES = {"vision", "planner", "gait", "dynamics-check", "servo-bridge", "sim", "dashboard",
                  "camera", "up", "router", "maestro-emulator", "bench", "certs", "topics", "teleop", "record",
                  "replay", "doctor", "health", "topic", "node", "param",
-                 "control-study", "report", "courses", "sweep"}
+                 "control-study", "report", "courses", "sweep", "sim-compare"}
 
 
 def test_every_spec_subcommand_is_registered():
