@@ -272,10 +272,11 @@ class LockstepMaster:
             self._pending = (self.k + self._latency_periods, self.frame_seq, t)
             if self._latency_periods == 0:
                 self._deliver()
-        # 2. truth and clock
+        # 2. truth and clock (the true state at t: published at its rate, and scored below)
+        truth_t = sim.truth() if (self.on_period is not None or self.k % cfg.controls_per_truth == 0) else None
         if self.k % cfg.controls_per_truth == 0:
             self.truth_seq += 1
-            self.bus.publish(keys.state_truth, truth_message(sim.truth(), t, self.truth_seq, sim.meas.contact_events))
+            self.bus.publish(keys.state_truth, truth_message(truth_t, t, self.truth_seq, sim.meas.contact_events))
         cmd_before = self.last_cmd.seq if self.last_cmd is not None else 0
         clock = Clock(stamp=t, seq=self.k, step=self.k, dt_s=cfg.control_period_s)
         clock_payload = _encode(clock)
@@ -286,7 +287,6 @@ class LockstepMaster:
         self._wait(lambda: self.last_joints is not None and abs(self.last_joints.stamp - t) < STAMP_TOL_S,
                    "gait", f"gait/joints stamped {t:.3f}", resend_clock)
         joints = self.last_joints
-        truth_t = sim.truth() if self.on_period is not None else None
         t0 = time.perf_counter()
         sim.set_targets(joints.q_rad, joints.qd_radps)
         sim.advance()

@@ -345,7 +345,9 @@ class SimRobot:
         m.contact_steps += bool(touching)
         self._touching = touching
         if may_be_nearer:
-            for sd in query.ComputeSignedDistancePairwiseClosestPoints(self.cfg.clearance_query_m):
+            # only a pair nearer than the least distance so far can change it: the query's bound
+            bound = max(0.0, min(self.cfg.clearance_query_m, m.min_clearance_m))
+            for sd in query.ComputeSignedDistancePairwiseClosestPoints(bound):
                 a, b = sd.id_A, sd.id_B
                 if (a in self._robot_ids and b in self._obstacle_ids) or (b in self._robot_ids and a in self._obstacle_ids):
                     m.min_clearance_m = min(m.min_clearance_m, float(sd.distance))
