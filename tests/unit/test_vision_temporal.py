@@ -22,11 +22,12 @@ BOX_W = (1.4, 0.05)          # the box's centre in W (m); the robot starts at th
 SIZE = (0.2, 0.2, 0.2)
 
 
-def _frame(pose, patch=True):
-    """The frame seen from body pose (x, y, yaw) in W: the box, and the image-fixed patch."""
+def _frame(pose, patch=True, box_W=BOX_W):
+    """The frame seen from body pose (x, y, yaw) in W: the box (centre `box_W`), and the
+    image-fixed patch."""
     x, y, yaw = pose
     c, s = math.cos(yaw), math.sin(yaw)
-    dx, dy = BOX_W[0] - x, BOX_W[1] - y
+    dx, dy = box_W[0] - x, box_W[1] - y
     bx, by = c * dx + s * dy, -s * dx + c * dy            # in B
     box = Box(bx - CAM.mount_x_m, by, SIZE, -yaw)           # in G
     img = render(CAM, Scene(boxes=(box,)))
@@ -35,16 +36,25 @@ def _frame(pose, patch=True):
     return img, box
 
 
-def _walk(node, poses, *, odometry=True, patch=True):
+def _walk(node, poses, *, odometry=True, patch=True, box_W=BOX_W):
     out = []
     for k, pose in enumerate(poses):
         t = 0.1 * k
         if odometry:
             node.on_message("odometry", Odometry(stamp=t, pose=np.array([pose[0], pose[1], 0, 0, 0, pose[2]])), t)
-        img, box = _frame(pose, patch)
+        img, box = _frame(pose, patch, box_W)
         (name, det), *_ = node.process_image(img, t, k)
         out.append((det, box))
     return out
+
+
+def _point_blob(m: CameraModel):
+    """A stand-in blob class for the filter's pure logic: a 10 px base at image point (u, v)."""
+    class B:
+        def __init__(self, u, v):
+            self.base_u, self.v_edge, self.base_cut, self.bbox = (u - 5, u + 5), v, False, (u - 5, v - 20, 10, 20)
+            self.distance_m = float(m.distance_of_row(v))
+    return B
 
 
 def _node(**temporal):
@@ -143,10 +153,7 @@ def test_filter_logic_on_image_points():
     m = CameraModel(CAM)
     filt = ArtefactFilter(m, CAM.mount_x_m, TemporalConfig())
 
-    class B:
-        def __init__(self, u, v):
-            self.base_u, self.v_edge, self.base_cut, self.bbox = (u - 5, u + 5), v, False, (u - 5, v - 20, 10, 20)
-            self.distance_m = float(m.distance_of_row(v))
+    B = _point_blob(m)
 
     X0 = 0.6
     v0 = float(m.row_of_distance(X0))
@@ -219,10 +226,7 @@ def test_a_near_blob_first_seen_standing_still_or_out_of_view_before_is_reported
     m = CameraModel(CAM)
     filt = ArtefactFilter(m, CAM.mount_x_m, TemporalConfig())
 
-    class B:
-        def __init__(self, u, v):
-            self.base_u, self.v_edge, self.base_cut, self.bbox = (u - 5, u + 5), v, False, (u - 5, v - 20, 10, 20)
-            self.distance_m = float(m.distance_of_row(v))
+    B = _point_blob(m)
 
     # turning left on the spot 0.05 rad a frame: a floor point 0.3 m ahead, 0.25 m to the left,
     # is out of view at first and comes in from the image's left side
@@ -245,17 +249,11 @@ def test_a_box_coming_into_view_from_the_side_is_confirmed_once_it_is_whole():
     """The robot turns toward a box on its left (the box comes in across the image's left side,
     its blob cut there), then walks up to it: the cut is no floor point of the box, so the track's
     reference waits until the blob is whole, and the box is then confirmed and reported."""
-    global BOX_W
-    saved = BOX_W
-    BOX_W = (0.9, 0.45)                                   # 0.46 rad to the left of the start heading
-    try:
-        node = _node()
-        turn = [(0.0, 0.0, -0.6 + 0.02 * k) for k in range(26)]           # -0.6 -> -0.1 rad: the box comes in
-        walk = [(0.012 * k * math.cos(0.46), 0.012 * k * math.sin(0.46), -0.1 + 0.05 * min(k, 11))
-                for k in range(1, 26)]
-        seen = _walk(node, turn + walk, patch=False)
-    finally:
-        BOX_W = saved
+    node = _node()
+    turn = [(0.0, 0.0, -0.6 + 0.02 * k) for k in range(26)]           # -0.6 -> -0.1 rad: the box comes in
+    walk = [(0.012 * k * math.cos(0.46), 0.012 * k * math.sin(0.46), -0.1 + 0.05 * min(k, 11))
+            for k in range(1, 26)]
+    seen = _walk(node, turn + walk, patch=False, box_W=(0.9, 0.45))   # 0.46 rad left of the start heading
     cut_first = [k for k, (det, _box) in enumerate(seen) if det.obstacle]
     reported_near = [det for det, _box in seen[len(turn):] if det.obstacle and det.distance_m < 0.8]
     assert reported_near, f"never reported near; reported frames {cut_first}, counts {node.counts}"
@@ -268,14 +266,8 @@ def test_a_box_cut_by_the_images_side_while_walked_past_is_confirmed_by_its_corn
     """A box ahead and to the right, cut by the image's right side as the robot walks on: the
     end of its base away from the cut is a corner of the box, which moves as the floor does, so
     the box is confirmed and reported while it is near, cut all along."""
-    global BOX_W
-    saved = BOX_W
-    BOX_W = (0.95, -0.55)
-    try:
-        node = _node()
-        seen = _walk(node, [(0.012 * k, 0.0, 0.0) for k in range(30)], patch=False)
-    finally:
-        BOX_W = saved
+    node = _node()
+    seen = _walk(node, [(0.012 * k, 0.0, 0.0) for k in range(30)], patch=False, box_W=(0.95, -0.55))
     cut = [k for k, (det, _box) in enumerate(seen) if det.obstacle and det.bbox[0] + det.bbox[2] >= CAM.width]
     assert len(cut) >= 10                                      # it was cut by the side, and seen
     near = [det for det, _box in seen[-12:] if det.distance_m is not None and det.distance_m < 0.8]
