@@ -40,7 +40,10 @@ def _frame_bgr() -> np.ndarray:
     scn = Scenario(name="bench", duration_s=1.0, robot=RobotStart(), goal=Goal(position=(3.0, 0.0)),
                    obstacles=(Obstacle(center=(1.3, 0.0), size=(0.25, 0.25, 0.25)),))
     sim = SimRobot(scn, SimConfig(), camera_file=load_camera_file(DEPLOY_DIR / "camera.toml"))
-    return sim.render_bgr()
+    try:
+        return sim.render_bgr()
+    finally:
+        sim.close()
 
 
 def frame_to_serial(seconds: float) -> dict[str, float]:

@@ -146,11 +146,14 @@ def run_service_mode(args, cfg: SimConfig) -> int:
         cfg = dataclasses.replace(cfg, servo=dataclasses.replace(cfg.servo, controller=args.controller))
     sim = SimRobot(scenario, cfg, camera_file=camera)
     robot_id = args.robot_id or cfg.robot_id
-    if args.clock == "sim":
-        return run_lockstep_service(args, cfg, sim, scenario, robot_id)
-    from services.sim.node import SimNode
-    from shared.service import run_service
-    return run_service(SimNode(sim, cfg), args, robot_id)
+    try:
+        if args.clock == "sim":
+            return run_lockstep_service(args, cfg, sim, scenario, robot_id)
+        from services.sim.node import SimNode
+        from shared.service import run_service
+        return run_service(SimNode(sim, cfg), args, robot_id)
+    finally:
+        sim.close()                  # frees the renderer on the camera thread, where its GL context is
 
 
 def run_lockstep_service(args, cfg: SimConfig, sim, scenario, robot_id: str) -> int:

@@ -92,6 +92,7 @@ def area_images(out_dir, distances=AREA_DISTANCES_M, box_m: float = 0.25) -> lis
             sim.advance()
         f = out / f"box_{1000 * d:04.0f}mm.png"
         cv2.imwrite(str(f), sim.render_bgr())
+        sim.close()
         files.append((str(f), d))
     return files
 
