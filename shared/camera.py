@@ -192,6 +192,20 @@ class CameraModel:
         """Image row (continuous) of the horizon; rows below it see the floor."""
         return self.cy - self.f * math.tan(self.tilt)
 
+    @property
+    def v_nadir(self) -> float:
+        """Image row (continuous) of the vertical's vanishing point (column cx), far below the
+        image for a camera tilted down (inf when level): every vertical line points at it."""
+        return self.cy + self.f * self._c / self._s if self._s > 1e-12 else math.inf
+
+    def vertical_slope(self, u, v):
+        """du/dv (px per row) of the image of a vertical line through pixel (u, v): 0 in the
+        middle column, about 0.2 at the sides of a 640 x 480 frame tilted down by 15 deg."""
+        vn = self.v_nadir
+        if not math.isfinite(vn):
+            return np.zeros_like(np.asarray(u, dtype=float)) if np.ndim(u) else 0.0
+        return (self.cx - np.asarray(u, dtype=float)) / (vn - np.asarray(v, dtype=float))
+
     # -- pixel -> floor
     def ground_point(self, u, v):
         """Floor point (X forward, Y left; m, in G) seen at pixel (u, v); NaN above the horizon."""

@@ -72,6 +72,7 @@ class FloorFit:
     threshold: np.ndarray         # T at full resolution (uint8), rows threshold_v0 .. H - 1 only
     inliers: int                  # cells the model was fitted to
     threshold_v0: int = 0         # the image row of `threshold`'s first row (no T above it)
+    ratio_q: np.ndarray | None = None   # eq. 3's t of each 1/4-resolution row (float32)
 
     @property
     def model_q(self) -> np.ndarray:
@@ -82,6 +83,17 @@ class FloorFit:
     def threshold_at(self, u: int, v: int) -> int:
         """T at full-resolution pixel (u, v); 0 above `threshold_v0` (nothing is binarized there)."""
         return int(self.threshold[v - self.threshold_v0, u]) if v >= self.threshold_v0 else 0
+
+    def window(self, x0: int, y0: int, x1: int, y1: int) -> tuple[np.ndarray, np.ndarray]:
+        """B (float32) over the full-resolution window [y0, y1) x [x0, x1), each 1/4-resolution
+        value for its 4 x 4 pixels (as `threshold`), and eq. 3's t of each of its rows (float32)."""
+        h4, w4 = self.log_model_q.shape
+        i0, i1 = min(y0 // 4, h4 - 1), min((y1 - 1) // 4 + 1, h4)
+        j0, j1 = min(x0 // 4, w4 - 1), min((x1 - 1) // 4 + 1, w4)
+        B = np.repeat(np.repeat(np.expm1(self.log_model_q[i0:i1, j0:j1]), 4, axis=0), 4, axis=1)
+        r = (np.repeat(self.ratio_q[i0:i1], 4) if self.ratio_q is not None
+             else np.full(4 * (i1 - i0), self.ratio, np.float32))
+        return B[y0 - 4 * i0:y1 - 4 * i0, x0 - 4 * j0:x1 - 4 * j0], r[y0 - 4 * i0:y1 - 4 * i0]
 
     def floor_at(self, u: float, v: float, scale: tuple[float, float]) -> float:
         """B at full-resolution pixel (u, v)."""
@@ -313,4 +325,5 @@ class FloorModel:
         else:
             T = cv2.resize(T4, (self.model.width, self.model.height), interpolation=cv2.INTER_NEAREST)
         return FloorFit(level=level, ratio=float(ratio_rows.min()), texture_sigma=sigma, noise_sigma=noise,
-                        log_model_q=logB, threshold=T, inliers=int(keep.sum()), threshold_v0=4 * t4)
+                        log_model_q=logB, threshold=T, inliers=int(keep.sum()), threshold_v0=4 * t4,
+                        ratio_q=ratio_rows)

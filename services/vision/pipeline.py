@@ -53,8 +53,15 @@ turns it off; `services.vision.realistic ablation` measures what each buys):
      `max_edge_px` (the far side, sharper still, for a blob cut by the image's last row: the
      robot's own shadow has that row for a base); rejected blobs are listed in
      `Detection.rejected` with the reason;
-  7. the base's columns from its densest rows (ragged by blur), and the base edge measured at
-     half contrast between rows (`refine_base`).
+     and that its left or right side follows a vertical line (`vertical_sides`: a box's outline
+     there is its vertical edges; a dark patch between two seams, a plank in shadow, leans);
+  2'. hysteresis (`hysteresis`): a blob that may be a piece (the pixels just outside its bounding
+     box are darker than a looser T) grows into what is darker than T plus that share of (B - T)
+     and about as dark as itself, opened as stage 3 opens there, within a window around it; a
+     low-contrast box cut in pieces by T is measured whole (`Pipeline._grow`);
+  7. the base's columns from its densest rows (ragged by blur), extended along the line through
+     their lowest pixels (a grout line under the base), and the base edge measured at half
+     contrast between rows (`refine_base`).
   The vision service adds temporal confirmation with ego-motion over frames (`temporal`).
 
 Speed (`hexapod bench`'s `vision_frame_ms`): uint8 throughout, the threshold from a quarter of the floor's pixels
@@ -110,6 +117,8 @@ class PipelineConfig:
     min_height_m: float = 0.04           # a blob must be as tall as a box this high at its base (0 = off)
     max_edge_px: float = 9.0             # a blob's base (its far side if cut) must be a step this sharp (0 = off)
     refine_base: bool = True             # the base edge at half contrast, to a fraction of a pixel
+    vertical_sides: bool = True          # a blob's left or right side must follow a vertical line (a box's edge)
+    hysteresis: float = 0.5              # a blob grows into what is darker than T + this share of (B - T) (0 = off)
 
     def __post_init__(self):
         if not 1 <= self.threshold <= 255:
@@ -130,11 +139,23 @@ class PipelineConfig:
             raise FieldError("base_band_px", "must be >= 1")
         if not 0 <= self.floor_degree <= 5:
             raise FieldError("floor_degree", f"must be 0..5, got {self.floor_degree}")
+        if not 0.0 <= self.hysteresis < 1.0:
+            raise FieldError("hysteresis", f"must be in [0, 1), got {self.hysteresis}")
         if not 0.0 <= self.floor_contrast < 0.6:
             raise FieldError("floor_contrast", f"must be in [0, 0.6), got {self.floor_contrast}")
         for name in ("floor_sigmas", "pixel_noise_sigmas", "line_width_m", "min_height_m", "max_edge_px"):
             if not getattr(self, name) >= 0.0:
                 raise FieldError(name, f"must be >= 0, got {getattr(self, name)}")
+
+
+GROW_SIDE = (4, 12)       # hysteresis: the window reaches this many times a blob's size to each side (the
+                          # second when the first was too small)
+GROW_MIN_PX = 48          # ... and at least this far
+GROW_BELOW_PX = 12        # ... and this far below its base (a box's base is its lowest row already)
+GROW_QUANTILE = 0.9       # ... and into nothing lighter than this quantile of the blob's own brightness (a share of B)
+GROW_LIKE = 0.15          # ... plus this share of B
+GROW_TRIGGER = 0.3        # a blob grows when this share of one side of its bounding box is darker than the looser T
+GROW_BASE_PX = 1.5        # a piece's base is at most the box's: a grown blob's base this far above it is not the box
 
 
 @dataclass
@@ -548,6 +569,143 @@ class Pipeline:
             stages.floor = cv2.resize(np.clip(fit.model_q, 0, 255).astype(np.uint8),
                                       (self.model.width, self.model.height), interpolation=cv2.INTER_LINEAR)
         found = [b for b in self._blobs(gray, mask, stages, fit, (u0, w0), within) if b is not None]
+        if self.cfg.hysteresis > 0 and found:
+            found = self._grow(gray, fit, mask, found, stages)                # 2'. hysteresis
         blobs = [b for b in found if not b.rejected]
         rejected = [b for b in found if b.rejected]
         return self._result(blobs, rejected, T_mid, fit.level, stages, fit.ratio)
+
+    def _line_kernel(self, v: int) -> int:
+        """Stage 3's opening kernel (px) at image row v (the line filter's band there)."""
+        r = v - self.work_v0
+        for a, b, k in self.bands:
+            if a <= r < b:
+                return k
+        return max(self.cfg.erode_px, self.cfg.dilate_px, 1)
+
+    def _grow(self, gray: np.ndarray, fit, mask: np.ndarray, found: list[Blob], stages: Stages | None) -> list[Blob]:
+        """Hysteresis: a box of low contrast (a light box, a dim corner, a colour of little
+        luma) lies about at eq. 3's T, and T cuts it into pieces (its outline, or a face) whose
+        base and middle are not the box's. Each blob that is an obstacle, or only too flat (a
+        piece), grows into the pixels around it darker than a looser T (`hysteresis` of the way
+        from T to the floor model B), opened as stage 3 opens at its base (lines stay out), and
+        is measured and checked again. The growth is kept when it stays inside a window of a few
+        times the blob's size (GROW_*: what leaks to the window's edge is floor or shadow, not
+        the box) and the grown blob passes the checks; the pieces it takes in go."""
+        share = self.cfg.hysteresis
+        out: list[Blob] = []
+        taken: list[tuple[int, int, np.ndarray]] = []                   # (x0, y0, region) of each growth
+        order = sorted(found, key=lambda b: -b.area_px)
+        for b in order:
+            cu, cv = int(b.centroid[0]), int(b.centroid[1])
+            if any(0 <= cv - y0 < r.shape[0] and 0 <= cu - x0 < r.shape[1] and r[cv - y0, cu - x0]
+                   for x0, y0, r in taken):
+                continue                                                # a piece of a grown blob
+            if b.rejected and not b.rejected.startswith("flat") or b.base_cut:
+                out.append(b)
+                continue
+            like = self._grows(gray, fit, mask, b, share)
+            if like is None:
+                out.append(b)
+                continue
+            grown = None
+            for reach in GROW_SIDE:                # a wider window when the growth met the window's side
+                grown = self._grow_one(gray, fit, mask, b, reach, share, like)
+                if grown != "side":
+                    break
+            if grown is None or isinstance(grown, str):
+                out.append(b)
+                continue
+            g, x0, y0, region = grown
+            if stages is not None:
+                cv2.drawContours(stages.filled, [g.contour], -1, 255, cv2.FILLED)
+            taken.append((x0, y0, region))
+            out.append(g)
+        return out
+
+    def _grows(self, gray: np.ndarray, fit, mask: np.ndarray, b: Blob, share: float) -> float | None:
+        """Whether blob `b` may be a piece of something larger: the share of B its lighter pixels
+        reach (GROW_QUANTILE, from its pixels on the 1/4 grid), GROW_LIKE added, when at least
+        GROW_TRIGGER of the pixels along one side of its bounding box (2 px out) are darker than
+        the looser T; else None (it is whole: most blobs, at the cost of a few samples)."""
+        u0, _, u1, v1 = self.geo.roi
+        w0 = self.work_v0
+        bx, by, bw, bh = b.bbox
+        lq = fit.log_model_q
+        vs = np.arange(by + (2 - by) % 4, by + bh, 4)
+        us = np.arange(bx + (2 - bx) % 4, bx + bw, 4)
+        if vs.size == 0 or us.size == 0:
+            vs, us = np.array([by + bh // 2]), np.array([bx + bw // 2])
+        inside = mask[vs[:, None] - w0, us[None, :] - u0] > 0
+        if not inside.any():
+            return None
+        i4 = np.minimum(vs // 4, lq.shape[0] - 1)
+        j4 = np.minimum(us // 4, lq.shape[1] - 1)
+        rel = gray[vs[:, None], us[None, :]][inside] / np.maximum(np.expm1(lq[i4[:, None], j4[None, :]][inside]), 1.0)
+        like = float(np.quantile(rel, GROW_QUANTILE)) + GROW_LIKE
+        t_q = fit.ratio_q if fit.ratio_q is not None else np.full(lq.shape[0], fit.ratio, np.float32)
+
+        def dark_share(v: np.ndarray, u: np.ndarray) -> float:
+            i, j = np.minimum(v // 4, lq.shape[0] - 1), np.minimum(u // 4, lq.shape[1] - 1)
+            t = np.minimum(t_q[i] + share * (1.0 - t_q[i]), like)
+            return float(np.mean(gray[v, u] < t * np.expm1(lq[i, j])))
+
+        rows = np.arange(by, by + bh, 2)
+        cols = np.arange(bx, bx + bw, 2)
+        sides = []
+        if bx - 2 >= u0:
+            sides.append((rows, np.full(rows.size, bx - 2)))
+        if bx + bw + 1 < u1:
+            sides.append((rows, np.full(rows.size, bx + bw + 1)))
+        if by - 2 >= self.first_row:
+            sides.append((np.full(cols.size, by - 2), cols))
+        if any(dark_share(v, u) >= GROW_TRIGGER for v, u in sides):
+            return like
+        return None
+
+    def _grow_one(self, gray: np.ndarray, fit, mask: np.ndarray, b: Blob, reach: int, share: float,
+                  like: float):
+        """`_grow` for one blob in a window `reach` times its size (at least GROW_MIN_PX) to each
+        side: (grown blob, window x0, y0, its region in the window), or None (no growth, or the
+        grown blob is no obstacle), or "side" / "edge" (it leaked to the window's side / top or
+        bottom)."""
+        u0, _, u1, v1 = self.geo.roi
+        w0 = self.work_v0
+        bx, by, bw, bh = b.bbox
+        mx, my = max(reach * bw, GROW_MIN_PX), max(reach * bh, GROW_MIN_PX)
+        x0, x1 = max(bx - mx, u0), min(bx + bw + mx, u1)
+        y0, y1 = max(by - my, self.first_row), min(by + bh + GROW_BELOW_PX, v1)
+        if y1 - y0 < 3 or x1 - x0 < 3:
+            return None
+        # the looser T: `share` of the way from T to B, but no brighter than the blob's own
+        # lighter pixels plus GROW_LIKE of B (its other faces, its dimmer part): a darker plank
+        # beside a dark box is darker than the floor, not like the box
+        B, t = fit.window(x0, y0, x1, y1)
+        sy, sx = slice(max(by, y0), min(by + bh, y1)), slice(max(bx, x0), min(bx + bw, x1))
+        seed = mask[sy.start - w0:sy.stop - w0, sx.start - u0:sx.stop - u0]
+        t_grow = np.minimum(t + share * (1.0 - t), like)
+        T = np.clip(B * t_grow[:, None], 0.0, 255.0).astype(np.uint8)
+        loose = cv2.compare(gray[y0:y1, x0:x1], T, cv2.CMP_LT)
+        k = self._line_kernel(b.base_v)
+        if k > 1:
+            loose = cv2.morphologyEx(loose, cv2.MORPH_OPEN, kernel(k), borderType=cv2.BORDER_CONSTANT, borderValue=0)
+        n, labels = cv2.connectedComponents(loose, connectivity=8)
+        lab = labels[sy.start - y0:sy.stop - y0, sx.start - x0:sx.stop - x0]
+        ids = np.unique(lab[(seed > 0) & (lab > 0)])
+        if n <= 1 or ids.size == 0:
+            return None
+        region = np.isin(labels, ids)
+        rows, cols = region.any(axis=1), region.any(axis=0)
+        if (cols[0] and x0 > u0) or (cols[-1] and x1 < u1):
+            return "side"
+        if (rows[0] and y0 > self.first_row) or (rows[-1] and y1 < v1):
+            return "edge"
+        grown = region.astype(np.uint8) * 255
+        grown[sy.start - y0:sy.stop - y0, sx.start - x0:sx.stop - x0] |= seed
+        cands = [g for g in self._blobs(gray, grown, None, fit, (x0, y0)) if g is not None]
+        g = max(cands, key=lambda c: c.area_px) if cands else None
+        if g is None or g.rejected or g.area_px <= b.area_px:
+            return None
+        if g.v_edge < b.v_edge - GROW_BASE_PX:
+            return None          # its base went farther: it grew into the floor behind (a dark plank)
+        return g, x0, y0, region

@@ -25,6 +25,15 @@ Checks (`Checks.blob`): a blob is an obstacle when it could be a box standing on
   not an obstacle. A blob cut by the image's last row is judged by its far side, against half
   that width, and by its median group (a box's top edge is sharp all along; the robot's own
   shadow has a sharp far side only where it crosses a seam or a grout line).
+- its sides (`vertical_sides`): a box's outline to the left and right is the image of its
+  vertical edges, which lean toward the vertical's vanishing point below the image
+  (`CameraModel.vertical_slope`, at most a fifth of a column per row); one side at least must
+  follow such a line over half the rows a `min_height_m` box spans there. A dark patch between
+  two seams or grain lines (a plank in the robot's shadow) has sides leaning toward the
+  horizon's vanishing point instead.
+Base columns (`extend_base`): a thin dark line along the floor just under a box (grout, a seam)
+joins its blob where it shows below the base; slanted, it makes the lowest rows one end of the
+base only. The base is extended along the line through its lowest pixels.
 Measurement (`refine_base`): the base edge is where the frame's brightness, averaged over the
 middle half of the base's columns, crosses half-way between the blob's inside and the floor
 just below it, interpolated between rows: the threshold (close to the floor's level) would
@@ -65,6 +74,14 @@ CUT_NEAREST_M = 0.05      # a blob cut by the last row: its base as near as this
 CUT_EDGE_SHARE = 0.5     # a blob cut by the image's last row: its far side must be this much sharper
 CUT_EDGE_QUANTILE = 0.5  # ... and this quantile of its groups' widths (a box's top edge is sharp all along,
                          #     a shadow's far side only where it crosses a seam or a grout line)
+BASE_LINE_MIN = 8         # a base of this many columns or more is extended along its line (extend_base) ...
+BASE_LINE_MAX_SLOPE = 0.1 # ... when that line is this flat (rows per column) ...
+BASE_LINE_TOL_PX = 1.0    # ... by the columns whose lowest pixel is this close to it ...
+BASE_LINE_GAP = 2         # ... across gaps of up to this many columns
+BASE_LINE_EXT = 12        # ... when at least this many columns on a side (fewer: a side face's base starting)
+VERTICAL_SHARE = 0.5      # a side must follow a vertical line over this share of the rows a min_height_m box spans
+VERTICAL_TOL_PX = 1.5     # ... to within this many columns
+VERTICAL_SLACK = 0.1      # ... plus this many per row (a box's edge is slightly off the vertical's image with blur)
 SIDE_QUANTILE = 0.5      # a blob's sides: the median of their groups' widths (a box's vertical edge is sharp all along)
 _EDGE_D = np.arange(-EDGE_WINDOW_PX, EDGE_WINDOW_PX + 1)      # edge_width's samples: px outside the boundary
 _EDGE_IN, _EDGE_OUT = _EDGE_D <= 0, _EDGE_D > 0
@@ -145,6 +162,43 @@ def open_bands(mask: np.ndarray, bands: list[tuple[int, int, int]]) -> tuple[np.
     return out, ((rx0, ry0, rx1 - rx0, ry1 - ry0) if ry1 > ry0 else (0, 0, 0, 0))
 
 
+def extend_base(low: np.ndarray, has: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """The base's columns `cols` (of a blob's bounding box, sorted) and the columns beside them
+    whose lowest pixel (`low`; `has`: the column has one) lies on the line through the base's
+    (within BASE_LINE_TOL_PX, gaps of up to BASE_LINE_GAP columns): a thin dark line along the
+    floor under a box's base (a grout line, a seam, slightly slanted) is part of the blob where
+    it shows below the base, and the lowest rows are then a part of the base only."""
+    x = cols.astype(np.float64)
+    y = low[cols].astype(np.float64)
+    xm, ym = x.mean(), y.mean()
+    sxx = float(((x - xm) ** 2).sum())
+    if sxx <= 0.0:
+        return cols
+    slope = float(((x - xm) * (y - ym)).sum()) / sxx
+    if abs(slope) > BASE_LINE_MAX_SLOPE:
+        return cols                                     # not along a line of the floor's rows
+    n = low.size
+    on = has & (np.abs(low - (ym + slope * (np.arange(n) - xm))) <= BASE_LINE_TOL_PX)
+    lo, hi = int(cols[0]), int(cols[-1])
+    off = ~on
+    g = BASE_LINE_GAP + 1
+
+    def reach(seg: np.ndarray) -> int:                  # columns until the first run of g off ones
+        if seg.size < g:
+            return int(seg.size)
+        run = np.ones(seg.size - g + 1, bool)
+        for k in range(g):
+            run &= seg[k:seg.size - g + 1 + k]
+        return int(np.argmax(run)) if run.any() else int(seg.size)
+
+    left, right = reach(off[:lo][::-1]), reach(off[hi + 1:])
+    # (a short stretch on the line is the start of a side face's base rising away from it)
+    lo -= left if left >= BASE_LINE_EXT else 0
+    hi += right if right >= BASE_LINE_EXT else 0
+    ext = np.flatnonzero(on[lo:hi + 1]) + lo
+    return np.union1d(cols, ext)
+
+
 class Checks:
     """The robust method's per-blob measurement and checks (module docstring)."""
 
@@ -186,6 +240,8 @@ class Checks:
             dense = np.flatnonzero(counts >= 0.8 * top_count)
             r_best = int(rs[dense[0]]) if dense.size else bh - 1                   # the lowest dense band
             cols = np.flatnonzero(np.abs(low - r_best) <= max(1, cfg.base_band_px - 1)) + bx
+        if cols.size >= BASE_LINE_MIN:
+            cols = extend_base(low, has, cols - bx) + bx
         # the edge is measured where the base is lowest (a turned box's base slopes up from its
         # nearest corner): the base columns within a row of the lowest of them
         low_cols = cols[low[cols - bx] >= low[cols - bx].max() - 1] if cols.size else cols
@@ -224,7 +280,47 @@ class Checks:
             let_off = by <= first_row and b.edge_px is not None and b.edge_px <= CUT_EDGE_SHARE * cfg.max_edge_px
             if b.height_m < cfg.min_height_m and not let_off:
                 b.rejected = f"flat: {100 * b.height_m:.1f} cm high at {b.distance_m:.2f} m"
+        if cfg.vertical_sides and not b.rejected and not b.base_cut and cfg.min_height_m > 0:
+            # a box's outline left and right is its vertical edges (those of its extreme corners,
+            # the top face above them); a dark patch of floor between two seams or grain lines
+            # (a plank in shadow) has sides that lean toward the horizon's vanishing point
+            need = max(MIN_SIDE_ROWS // 2,
+                       int(VERTICAL_SHARE * self.height_px(b.distance_m, b.lateral_m, cfg.min_height_m)))
+            if bh >= need and self.vertical_side(local, bbox, gray.shape[1], need) is False:
+                b.rejected = f"leaning sides: neither follows a vertical line for {need} rows"
         return b
+
+    def height_px(self, distance_m: float, lateral_m: float, height_m: float) -> float:
+        """Rows (px) a vertical edge `height_m` tall standing on the floor point (X, Y) spans."""
+        _, v, _ = self.model.project(np.array([[distance_m, lateral_m, 0.0], [distance_m, lateral_m, height_m]]))
+        return float(v[0] - v[1])
+
+    def vertical_side(self, local: np.ndarray, bbox, W: int, rows: int) -> bool | None:
+        """Does the blob's left or right outline follow the image of a vertical line (its
+        vanishing point `v_nadir`) over `rows` consecutive rows, to within VERTICAL_TOL_PX plus
+        VERTICAL_SLACK per row? None when neither side can be measured that long (on the
+        image's border)."""
+        bx, by, bw, bh = bbox
+        has = local.any(axis=1)
+        first = np.argmax(local, axis=1) + bx
+        last = bw - 1 - np.argmax(local[:, ::-1], axis=1) + bx
+        r = np.arange(bh, dtype=np.float64) + by
+        tol = VERTICAL_TOL_PX + VERTICAL_SLACK * rows
+        measured = False
+        for col, border in ((first, 0), (last, W - 1)):
+            ok = has & (col != border)
+            if np.count_nonzero(ok) < rows:
+                continue
+            measured = True
+            mid = int(np.flatnonzero(ok)[np.count_nonzero(ok) // 2])
+            slope = float(self.model.vertical_slope(float(col[mid]), float(r[mid])))
+            c = np.where(ok, col - slope * (r - r[mid]), np.nan)
+            win = np.lib.stride_tricks.sliding_window_view(c, rows)
+            with np.errstate(invalid="ignore"):
+                spread = win.max(axis=1) - win.min(axis=1)      # NaN where a row is not measured
+            if np.any(spread <= tol):
+                return True
+        return False if measured else None
 
     # -- size at its distance
     def height_at_base(self, distance_m: float, top_row: int) -> float:

@@ -499,8 +499,11 @@ ADDITIONS = (
     ("size at its distance", {"min_height_m": 0.04}),
     ("sharp base", {"max_edge_px": 9.0}),
     ("base at half contrast", {"refine_base": True}),
+    ("upright sides", {"vertical_sides": True}),
+    ("hysteresis", {"hysteresis": 0.5}),
 )
-NONE_ADDED = {"floor_degree": 0, "line_width_m": 0.0, "min_height_m": 0.0, "max_edge_px": 0.0, "refine_base": False}
+NONE_ADDED = {"floor_degree": 0, "line_width_m": 0.0, "min_height_m": 0.0, "max_edge_px": 0.0, "refine_base": False,
+              "vertical_sides": False, "hysteresis": 0.0}
 
 
 def ablation(samples: list[Sample], cam: CameraFile) -> list[tuple[str, dict]]:

@@ -65,6 +65,22 @@ def test_projection_matches_opencv_projectpoints(cam):
 
 
 @pytest.mark.parametrize("cam", CAMERAS, ids=IDS)
+def test_a_vertical_line_leans_toward_the_nadir_as_vertical_slope_says(cam):
+    """Every vertical line of the world points at the vanishing point v_nadir (column cx) below
+    the image; vertical_slope is its du/dv at a pixel: 0 in the middle column, a fifth of a
+    column per row at the sides of the default view (0.2), opposite on the two sides."""
+    m = CameraModel(cam)
+    for u, v in [(0.0, 200.0), (639.0, 470.0), (320.0, 300.0), (100.0, 400.0)]:
+        X, Y = m.ground_point_of(u, v)
+        pu, pv, _ = m.project(np.array([[X, Y, 0.0], [X, Y, 0.05]]))
+        assert pu[0] == pytest.approx(u, abs=1e-6) and pv[0] == pytest.approx(v, abs=1e-6)
+        assert (pu[1] - pu[0]) / (pv[1] - pv[0]) == pytest.approx(m.vertical_slope(u, v), abs=1e-9)
+    assert m.vertical_slope(m.cx, 300.0) == 0.0
+    assert m.vertical_slope(0.0, 470.0) == pytest.approx(-m.vertical_slope(2 * m.cx, 470.0))
+    assert m.vertical_slope(0.0, 470.0) > 0.0
+
+
+@pytest.mark.parametrize("cam", CAMERAS, ids=IDS)
 def test_ground_point_inverts_projection_of_floor_points(cam):
     m = CameraModel(cam)
     rng = np.random.default_rng(4)

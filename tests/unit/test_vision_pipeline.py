@@ -391,3 +391,78 @@ def test_a_cut_blob_with_a_far_side_sharp_only_in_part_is_the_robots_shadow():
     sharp[424:, 200:440] *= 0.2
     det2 = pipe.process(np.clip(sharp, 0, 255).astype(np.uint8))
     assert det2.obstacle and det2.blob.base_cut
+
+
+def _floor_with(cam, *shapes):
+    """The default rendered empty floor with each (polygon, share of its brightness) drawn on it."""
+    img = render(cam, Scene()).astype(np.float32)
+    for pts, share in shapes:
+        m = np.zeros(img.shape[:2], np.uint8)
+        cv2.fillPoly(m, [np.asarray(pts, np.int32)], 1)
+        img[m > 0] *= share
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
+def test_a_dark_patch_between_leaning_seams_is_not_a_box():
+    """A plank in the robot's shadow is a dark patch whose left and right sides are seams
+    leaning toward the horizon (real_43_0270: reported as a box at 0.25 m): sharp all round,
+    tall enough, but neither side follows a vertical line. A block with upright sides over the
+    same rows is a box."""
+    cam = load_camera_file(DEFAULT_CAMERA_FILE)
+    pipe = Pipeline(cam, PipelineConfig())
+    leaning = _floor_with(cam, ([[200, 380], [320, 380], [410, 455], [290, 455]], 0.3))   # 1.2 px a row
+    det, found = _checks_of(pipe, leaning)
+    assert not det.obstacle
+    (patch,) = found
+    assert patch.rejected.startswith("leaning sides")
+    assert Pipeline(cam, PipelineConfig(vertical_sides=False)).process(leaning).obstacle   # (without the check)
+    upright = _floor_with(cam, ([[270, 380], [360, 380], [362, 455], [272, 455]], 0.3))
+    det2 = pipe.process(upright)
+    assert det2.obstacle and abs(det2.blob.bbox[1] - 380) <= 2
+
+
+def test_a_low_contrast_box_cut_in_pieces_by_the_threshold_is_grown_whole():
+    """A box about as dark as eq. 3's T (a light box, a dim corner) is cut by T into pieces; the
+    nearest piece's base is a part of the box's, its bearing off (real_31_0190: 0.27 rad). The
+    hysteresis grows each piece into what is nearly as dark around it: one blob, the whole base."""
+    cam = load_camera_file(DEFAULT_CAMERA_FILE)
+    m = CameraModel(cam)
+    x0, x1, top, base = 220, 420, 250, 330
+    third = (x1 - x0) // 3
+    img = _floor_with(cam, ([[x0, top], [x1, top], [x1, base], [x0, base]], 0.64),
+                      ([[x0 + third, top], [x1 - third, top], [x1 - third, base], [x0 + third, base]], 1.2))
+    dist, lat = m.ground_point_of(0.5 * (x0 + x1 - 1), base + 0.5)
+    truth = math.atan2(lat, dist)
+    strict = Pipeline(cam, PipelineConfig(hysteresis=0.0)).process(img)
+    assert strict.n_blobs == 2 and abs(strict.blob.bearing_rad - truth) > 0.05
+    det = Pipeline(cam, PipelineConfig()).process(img)
+    assert det.n_blobs == 1 and abs(det.blob.bearing_rad - truth) < 0.01
+    assert abs(det.blob.bbox[0] - x0) <= 2 and abs(det.blob.bbox[0] + det.blob.bbox[2] - x1) <= 2
+
+
+def test_a_dark_plank_beside_a_dark_box_is_not_grown_into():
+    """The growth takes only what is about as dark as the blob: a plank a little darker than
+    the floor, touching a dark box at its side, stays floor (real_43_0359: grown along it,
+    12.8 % off)."""
+    cam = load_camera_file(DEFAULT_CAMERA_FILE)
+    img = _floor_with(cam, ([[120, 285], [250, 285], [250, 325], [120, 325]], 0.84),
+                      ([[250, 260], [330, 260], [330, 330], [250, 330]], 0.3))
+    det = Pipeline(cam, PipelineConfig()).process(img)
+    assert det.obstacle and abs(det.blob.bbox[0] - 250) <= 2 and det.blob.bbox[2] <= 84
+
+
+def test_a_grout_line_under_a_boxs_base_does_not_shorten_the_base():
+    """A thin dark line along the floor just under a box joins its blob where it shows below the
+    base; slanted, it makes the blob's lowest rows one end of the base only (real_31_0257:
+    bearing off by 0.15 rad). The base follows the line through its lowest pixels."""
+    cam = load_camera_file(DEFAULT_CAMERA_FILE)
+    m = CameraModel(cam)
+    x0, x1, top, base = 220, 420, 250, 330
+    img = _floor_with(cam, ([[x0, top], [x1, top], [x1, base], [x0, base]], 0.3),
+                      ([[100, 331], [540, 326], [540, 330], [100, 337]], 0.45))
+    det = Pipeline(cam, PipelineConfig()).process(img)
+    assert det.obstacle
+    u_lo, u_hi = det.blob.base_u
+    assert u_lo <= x0 + 3 and u_hi >= x1 - 4
+    dist, lat = m.ground_point_of(0.5 * (x0 + x1 - 1), base + 0.5)
+    assert abs(det.blob.bearing_rad - math.atan2(lat, dist)) < 0.01
