@@ -148,6 +148,8 @@ class PipelineConfig:
                 raise FieldError(name, f"must be >= 0, got {getattr(self, name)}")
 
 
+NECK_WIDTH_M = 0.05        # a leg's shadow is narrower than this on the floor (`_unneck`)
+NECK_MAX_PX = 81           # ... its kernel at most this wide (px)
 GROW_SIDE = (4, 12)       # hysteresis: the window reaches this many times a blob's size to each side (the
                           # second when the first was too small)
 GROW_MIN_PX = 48          # ... and at least this far
@@ -434,6 +436,11 @@ class Pipeline:
             self.bands = [(max(a - shift, 0), b - shift, k)
                           for a, b, k in line_bands(self.model, c.line_width_m, self.geo.roi, min(c.erode_px, c.dilate_px))
                           if b > shift]
+            # the robot's shadow and a box its leg's shadow touches: one blob cut by the last row,
+            # the box its upper end; opened at a leg's width, the box comes apart (`_unneck`)
+            self.neck_bands = [(max(a - shift, 0), b - shift, k)
+                               for a, b, k in line_bands(self.model, NECK_WIDTH_M, self.geo.roi, 1, NECK_MAX_PX)
+                               if b > shift]
 
     def _first_row(self, c: PipelineConfig) -> int:
         """The first row the robust method binarizes: the floor, nearer than max_range_m."""
@@ -569,11 +576,56 @@ class Pipeline:
             stages.floor = cv2.resize(np.clip(fit.model_q, 0, 255).astype(np.uint8),
                                       (self.model.width, self.model.height), interpolation=cv2.INTER_LINEAR)
         found = [b for b in self._blobs(gray, mask, stages, fit, (u0, w0), within) if b is not None]
+        if self.cfg.min_height_m > 0 and any(b.base_cut and b.rejected for b in found):
+            found = self._unneck(gray, fit, found, (u0, w0), mask.shape)
         if self.cfg.hysteresis > 0 and found:
             found = self._grow(gray, fit, mask, found, stages)                # 2'. hysteresis
         blobs = [b for b in found if not b.rejected]
         rejected = [b for b in found if b.rejected]
         return self._result(blobs, rejected, T_mid, fit.level, stages, fit.ratio)
+
+    def _unneck(self, gray: np.ndarray, fit, found: list[Blob], origin: tuple[int, int], shape) -> list[Blob]:
+        """A box that a leg's shadow touches is one blob with the robot's own shadow, cut by the
+        last row and rejected as that shadow: each such blob is opened at a leg shadow's width
+        (NECK_WIDTH_M on the floor, per band of rows; at half resolution, speed), and its parts not
+        cut by the last row are checked as blobs of their own (the shadow's own part stays rejected)."""
+        u0, w0 = origin
+        out = []
+        for b in found:
+            out.append(b)
+            if not (b.base_cut and b.rejected):
+                continue
+            bx, by, bw, bh = b.bbox
+            local = np.zeros((bh + bh % 2, bw + bw % 2), np.uint8)
+            cv2.drawContours(local, [b.contour], -1, 255, cv2.FILLED, offset=(-bx, -by))
+            half = np.ascontiguousarray(local[::2, ::2])
+            opened = np.zeros_like(half)
+            r0 = by - w0                                     # the blob's first row in work rows
+            for a, e, k in self.neck_bands:
+                ha, he = max((a - r0) // 2, 0), min((e - r0 + 1) // 2, half.shape[0])
+                if he <= ha:
+                    continue
+                k2 = max((k // 2) | 1, 3)
+                s0, s1 = max(ha - k2, 0), min(he + k2, half.shape[0])
+                o = cv2.morphologyEx(half[s0:s1], cv2.MORPH_OPEN, kernel(k2), borderType=cv2.BORDER_CONSTANT,
+                                     borderValue=0)
+                opened[ha:he] = o[ha - s0:he - s0]
+            # (its parts on the last row are the shadow: only the others are measured)
+            n, lab = cv2.connectedComponents(opened, connectivity=8)
+            if n <= 1:
+                continue
+            keep = np.ones(n, bool)
+            keep[0] = False
+            keep[lab[(bh - 1) // 2]] = False                      # (the half row of the blob's last row)
+            if not keep.any():
+                continue
+            opened = np.where(keep[lab], opened, 0).astype(np.uint8)
+            full = cv2.resize(opened, (local.shape[1], local.shape[0]), interpolation=cv2.INTER_NEAREST) & local
+            m = np.zeros(shape, np.uint8)
+            m[r0:r0 + bh, bx - u0:bx - u0 + bw] = full[:bh, :bw]
+            out.extend(p for p in self._blobs(gray, m, None, fit, origin, (bx - u0, r0, bw, bh))
+                       if p is not None and not p.base_cut and not p.rejected)
+        return out
 
     def _line_kernel(self, v: int) -> int:
         """Stage 3's opening kernel (px) at image row v (the line filter's band there)."""

@@ -100,7 +100,7 @@ def _group_starts(n: int, n_groups: int) -> np.ndarray:
 
 
 def line_bands(model: CameraModel, line_width_m: float, roi: tuple[int, int, int, int],
-               base_px: int) -> list[tuple[int, int, int]]:
+               base_px: int, max_px: int = MAX_KERNEL_PX) -> list[tuple[int, int, int]]:
     """(first row, end row, kernel px) bands of ROI rows, relative to the ROI, whose opening
     kernel is wider than stage 3's `base_px`; [] when the line filter is off."""
     if line_width_m <= 0:
@@ -112,7 +112,7 @@ def line_bands(model: CameraModel, line_width_m: float, roi: tuple[int, int, int
         slant = np.sqrt(X * X + model.h * model.h)
         px = line_width_m * model.f / slant
     k = np.where(np.isfinite(px), np.floor(px) + 1, 0).astype(int)
-    k = np.minimum(k + (1 - k % 4) % 4, MAX_KERNEL_PX)             # 1 mod 4 (odd; fewer bands)
+    k = np.minimum(k + (1 - k % 4) % 4, max_px)                    # 1 mod 4 (odd; fewer bands)
     bands: list[tuple[int, int, int]] = []
     start = None
     for i, kk in enumerate(k):

@@ -446,9 +446,15 @@ class Score:
                 "bearing_err_max_rad": round(float(b.max()), 4)}
 
 
+TIE_SHARE = 0.02     # boxes this share of a distance apart are equally the nearest (which one is reported is a tie)
+
+
 def score(items: list[tuple[str, dict, dict | None]]) -> Score:
     """Rate detections: `items` = (name, truth, detection JSON or None), truth as written by
-    `write` ({"distance_m", "bearing_rad", "yawed"})."""
+    `write` ({"distance_m", "bearing_rad", "yawed"}, and "tied": the other boxes within
+    TIE_SHARE of the nearest's distance, each [distance_m, bearing_rad, yawed]). With a tie the
+    detection is rated against the tied box nearest to it in bearing (either is the nearest
+    obstacle to within what any detector can tell)."""
     sc = Score(0, 0, 0, 0, [], [], [], [], [])
     for name, t, det in items:
         found = bool(det and det.get("obstacle"))
@@ -463,6 +469,9 @@ def score(items: list[tuple[str, dict, dict | None]]) -> Score:
             sc.misses.append(name)
             continue
         sc.detected += 1
+        cands = [(t["distance_m"], t["bearing_rad"], t["yawed"])] + [tuple(x) for x in t.get("tied", [])]
+        d_m, b_rad, yawed = min(cands, key=lambda c: abs(c[1] - det["bearing_rad"]))
+        t = dict(t, distance_m=d_m, bearing_rad=b_rad, yawed=yawed)
         err = abs(det["distance_m"] - t["distance_m"]) / t["distance_m"]
         sc.distance_errors.append(err)
         sc.worst.append((err, name))
@@ -473,8 +482,15 @@ def score(items: list[tuple[str, dict, dict | None]]) -> Score:
 
 
 def truth_of(s: Sample) -> dict:
-    return {"distance_m": s.distance_m, "bearing_rad": s.bearing_rad, "yawed": bool(s.tags.get("yawed")),
-            "tags": s.tags}
+    out = {"distance_m": s.distance_m, "bearing_rad": s.bearing_rad, "yawed": bool(s.tags.get("yawed")),
+           "tags": s.tags}
+    if s.distance_m is not None and len(s.boxes) > 1:
+        near = _nearest(s.boxes)
+        tied = [[d, b, bool(bx.yaw_rad != 0.0)] for bx in s.boxes if bx is not near
+                for d, b in [synth.truth(bx)] if d <= s.distance_m * (1.0 + TIE_SHARE)]
+        if tied:
+            out["tied"] = tied
+    return out
 
 
 def write(out_dir: Path, cam: CameraFile, n_boxes: int, n_empty: int, seed: int, jpeg: int = 0) -> Path:

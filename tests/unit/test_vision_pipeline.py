@@ -466,3 +466,26 @@ def test_a_grout_line_under_a_boxs_base_does_not_shorten_the_base():
     assert u_lo <= x0 + 3 and u_hi >= x1 - 4
     dist, lat = m.ground_point_of(0.5 * (x0 + x1 - 1), base + 0.5)
     assert abs(det.blob.bearing_rad - math.atan2(lat, dist)) < 0.01
+
+
+def test_a_box_a_leg_shadow_touches_is_told_apart_from_the_robots_shadow():
+    """The robot's shadow, a leg's shadow from it and a box that leg shadow reaches are one blob
+    cut by the last row, rejected as the robot's shadow (its far side is soft): the box was lost
+    (real_53_0267: the far box reported instead, 232 % off). Opened at a leg shadow's width, the
+    box comes apart from the shadow and is the obstacle, at its own base."""
+    cam = load_camera_file(DEFAULT_CAMERA_FILE)
+    m = CameraModel(cam)
+    floor = render(cam, Scene()).astype(np.float32)
+    v = np.arange(480, dtype=np.float32)[:, None]
+    shade = np.ones((480, 640), np.float32)
+    shade[:, 100:540] = 1.0 - 0.55 * np.clip((v - 400.0) / 24.0, 0.0, 1.0)     # soft far side, 24 px
+    leg = np.zeros((480, 640), np.uint8)
+    cv2.fillPoly(leg, [np.array([[285, 330], [315, 330], [345, 420], [315, 420]], np.int32)], 1)
+    shade[leg > 0] = 0.45
+    shade[260:336, 260:400] = 0.3                                                 # the box, base row 335
+    img = np.clip(floor * shade[..., None], 0, 255).astype(np.uint8)
+    det = Pipeline(cam, PipelineConfig()).process(img)
+    assert det.obstacle and not det.blob.base_cut
+    assert any(r.base_cut and r.rejected.startswith("soft far side") for r in det.rejected)
+    assert det.blob.distance_m == pytest.approx(m.ground_point_of(330.0, 336.0)[0], rel=0.02)
+    assert abs(det.blob.bbox[0] - 260) <= 2 and abs(det.blob.bbox[0] + det.blob.bbox[2] - 400) <= 2

@@ -16,6 +16,7 @@ import pytest
 
 from services.vision import realistic
 from services.vision.pipeline import Pipeline, PipelineConfig
+from services.vision.synth import Box, Sample
 from shared.camera import default_camera
 from tests.conftest import ROOT
 
@@ -130,3 +131,20 @@ def test_rendered_scores_each_set_with_both_methods(monkeypatch):
         assert r["detection_pct"] == 100.0 and r["false_positive_pct"] == 0.0 and r["distance_err_max_pct"] <= 10.0
     lines = realistic.rendered_table(rows).splitlines()
     assert len(lines) == 2 and lines[0].startswith("| small | robust | 12 | 100.0 | 0.0 |")
+
+
+def test_two_boxes_equally_near_are_both_the_nearest():
+    """Two boxes within TIE_SHARE of one distance (real_53_0271: 1.898 and 1.912 m): reporting
+    either is right, and it is rated against the one it is; a box farther than that is not."""
+    t = {"distance_m": 1.90, "bearing_rad": -0.40, "yawed": False, "tied": [[1.91, 0.27, False]]}
+    det = {"obstacle": True, "distance_m": 1.905, "bearing_rad": 0.271}
+    sc = realistic.score([("a", t, det)])
+    assert sc.bearing_errors == [pytest.approx(0.001)] and sc.distance_errors == [pytest.approx(0.005 / 1.91)]
+    untied = realistic.score([("a", {k: v for k, v in t.items() if k != "tied"}, det)])
+    assert untied.bearing_errors == [pytest.approx(0.671)]
+    near, tied, far = Box(1.0, 0.3, (0.2, 0.2, 0.2)), Box(1.015, -0.3, (0.2, 0.2, 0.2)), Box(1.2, 0.0, (0.2, 0.2, 0.2))
+    d0, b0 = realistic.synth.truth(near)
+    s = Sample(image=np.zeros((2, 2, 3), np.uint8), boxes=(near, tied, far), noise="none", distance_m=d0,
+               bearing_rad=b0)
+    truth = realistic.truth_of(s)
+    assert [round(x[0], 3) for x in truth["tied"]] == [round(realistic.synth.truth(tied)[0], 3)]
