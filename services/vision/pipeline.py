@@ -676,44 +676,50 @@ class Pipeline:
         return out
 
     def _grows(self, gray: np.ndarray, fit, mask: np.ndarray, b: Blob, share: float) -> float | None:
-        """Whether blob `b` may be a piece of something larger: the share of B its lighter pixels
-        reach (GROW_QUANTILE, from its pixels on the 1/4 grid), GROW_LIKE added, when at least
-        GROW_TRIGGER of the pixels along one side of its bounding box (2 px out) are darker than
-        the looser T; else None (it is whole: most blobs, at the cost of a few samples)."""
+        """Whether blob `b` may be a piece of something larger: when at least GROW_TRIGGER of the
+        pixels along one side of its bounding box (2 px out) are darker than the looser T (and
+        than its own lighter pixels, GROW_QUANTILE of them on the 1/4 grid as a share of B, plus
+        GROW_LIKE), that bound; else None (it is whole: most blobs, at the cost of a few samples)."""
         u0, _, u1, v1 = self.geo.roi
-        w0 = self.work_v0
         bx, by, bw, bh = b.bbox
         lq = fit.log_model_q
-        vs = np.arange(by + (2 - by) % 4, by + bh, 4)
-        us = np.arange(bx + (2 - bx) % 4, bx + bw, 4)
-        if vs.size == 0 or us.size == 0:
-            vs, us = np.array([by + bh // 2]), np.array([bx + bw // 2])
-        inside = mask[vs[:, None] - w0, us[None, :] - u0] > 0
-        if not inside.any():
-            return None
-        i4 = np.minimum(vs // 4, lq.shape[0] - 1)
-        j4 = np.minimum(us // 4, lq.shape[1] - 1)
-        rel = gray[vs[:, None], us[None, :]][inside] / np.maximum(np.expm1(lq[i4[:, None], j4[None, :]][inside]), 1.0)
-        like = float(np.quantile(rel, GROW_QUANTILE)) + GROW_LIKE
-        t_q = fit.ratio_q if fit.ratio_q is not None else np.full(lq.shape[0], fit.ratio, np.float32)
-
-        def dark_share(v: np.ndarray, u: np.ndarray) -> float:
-            i, j = np.minimum(v // 4, lq.shape[0] - 1), np.minimum(u // 4, lq.shape[1] - 1)
-            t = np.minimum(t_q[i] + share * (1.0 - t_q[i]), like)
-            return float(np.mean(gray[v, u] < t * np.expm1(lq[i, j])))
-
         rows = np.arange(by, by + bh, 2)
         cols = np.arange(bx, bx + bw, 2)
-        sides = []
-        if bx - 2 >= u0:
-            sides.append((rows, np.full(rows.size, bx - 2)))
-        if bx + bw + 1 < u1:
-            sides.append((rows, np.full(rows.size, bx + bw + 1)))
-        if by - 2 >= self.first_row:
-            sides.append((np.full(cols.size, by - 2), cols))
-        if any(dark_share(v, u) >= GROW_TRIGGER for v, u in sides):
-            return like
-        return None
+        vs, us, side = [], [], []
+        for ok, v, u in ((bx - 2 >= u0, rows, np.full(rows.size, bx - 2)),
+                         (bx + bw + 1 < u1, rows, np.full(rows.size, bx + bw + 1)),
+                         (by - 2 >= self.first_row, np.full(cols.size, by - 2), cols)):
+            if ok:
+                vs.append(v)
+                us.append(u)
+                side.append(np.full(v.size, len(side)))
+        if not vs:
+            return None
+        v, u, sid = np.concatenate(vs), np.concatenate(us), np.concatenate(side)
+        i, j = np.minimum(v // 4, lq.shape[0] - 1), np.minimum(u // 4, lq.shape[1] - 1)
+        t_q = fit.ratio_q if fit.ratio_q is not None else np.full(lq.shape[0], fit.ratio, np.float32)
+        t_loose = t_q[i] + share * (1.0 - t_q[i])
+        rel_ring = gray[v, u] / np.maximum(np.expm1(lq[i, j]), 1.0)
+        n = np.bincount(sid)
+
+        def triggered(dark: np.ndarray) -> bool:
+            return bool(np.any(np.bincount(sid, weights=dark, minlength=n.size) >= GROW_TRIGGER * n))
+
+        if not triggered(rel_ring < t_loose):
+            return None
+        # (the blob's own brightness only now: few blobs get this far)
+        w0 = self.work_v0
+        gv = np.arange(by + (2 - by) % 4, by + bh, 4)
+        gu = np.arange(bx + (2 - bx) % 4, bx + bw, 4)
+        if gv.size == 0 or gu.size == 0:
+            gv, gu = np.array([by + bh // 2]), np.array([bx + bw // 2])
+        inside = mask[gv[:, None] - w0, gu[None, :] - u0] > 0
+        if not inside.any():
+            return None
+        i4, j4 = np.minimum(gv // 4, lq.shape[0] - 1), np.minimum(gu // 4, lq.shape[1] - 1)
+        rel = gray[gv[:, None], gu[None, :]][inside] / np.maximum(np.expm1(lq[i4[:, None], j4[None, :]][inside]), 1.0)
+        like = float(np.quantile(rel, GROW_QUANTILE)) + GROW_LIKE
+        return like if triggered(rel_ring < np.minimum(t_loose, like)) else None
 
     def _grow_one(self, gray: np.ndarray, fit, mask: np.ndarray, b: Blob, reach: int, share: float,
                   like: float):

@@ -82,6 +82,7 @@ BASE_LINE_EXT = 12        # ... when at least this many columns on a side (fewer
 VERTICAL_SHARE = 0.5      # a side must follow a vertical line over this share of the rows a min_height_m box spans
 VERTICAL_TOL_PX = 1.5     # ... to within this many columns
 VERTICAL_SLACK = 0.1      # ... plus this many per row (a box's edge is slightly off the vertical's image with blur)
+VERTICAL_SPOIL = 1e6      # (a column value that spoils every run it is in)
 SIDE_QUANTILE = 0.5      # a blob's sides: the median of their groups' widths (a box's vertical edge is sharp all along)
 _EDGE_D = np.arange(-EDGE_WINDOW_PX, EDGE_WINDOW_PX + 1)      # edge_width's samples: px outside the boundary
 _EDGE_IN, _EDGE_OUT = _EDGE_D <= 0, _EDGE_D > 0
@@ -168,20 +169,32 @@ def extend_base(low: np.ndarray, has: np.ndarray, cols: np.ndarray) -> np.ndarra
     (within BASE_LINE_TOL_PX, gaps of up to BASE_LINE_GAP columns): a thin dark line along the
     floor under a box's base (a grout line, a seam, slightly slanted) is part of the blob where
     it shows below the base, and the lowest rows are then a part of the base only."""
+    n = low.size
+    lo, hi = int(cols[0]), int(cols[-1])
+    g = BASE_LINE_GAP + 1
+    if lo < BASE_LINE_EXT and n - 1 - hi < BASE_LINE_EXT:
+        return cols                                     # no room beside it for an extension
     x = cols.astype(np.float64)
     y = low[cols].astype(np.float64)
-    xm, ym = x.mean(), y.mean()
-    sxx = float(((x - xm) ** 2).sum())
+    k = float(x.size)
+    sx, sy = float(x.sum()), float(y.sum())
+    sxx = float(x @ x) - sx * sx / k
     if sxx <= 0.0:
         return cols
-    slope = float(((x - xm) * (y - ym)).sum()) / sxx
+    slope = (float(x @ y) - sx * sy / k) / sxx
     if abs(slope) > BASE_LINE_MAX_SLOPE:
         return cols                                     # not along a line of the floor's rows
-    n = low.size
+    xm, ym = sx / k, sy / k
+
+    def on_line(c: int) -> bool:
+        return bool(has[c]) and abs(float(low[c]) - (ym + slope * (c - xm))) <= BASE_LINE_TOL_PX
+
+    # (speed: most bases have nothing on their line beside them)
+    if not (any(on_line(c) for c in range(max(lo - g, 0), lo))
+            or any(on_line(c) for c in range(hi + 1, min(hi + 1 + g, n)))):
+        return cols
     on = has & (np.abs(low - (ym + slope * (np.arange(n) - xm))) <= BASE_LINE_TOL_PX)
-    lo, hi = int(cols[0]), int(cols[-1])
     off = ~on
-    g = BASE_LINE_GAP + 1
 
     def reach(seg: np.ndarray) -> int:                  # columns until the first run of g off ones
         if seg.size < g:
@@ -195,8 +208,12 @@ def extend_base(low: np.ndarray, has: np.ndarray, cols: np.ndarray) -> np.ndarra
     # (a short stretch on the line is the start of a side face's base rising away from it)
     lo -= left if left >= BASE_LINE_EXT else 0
     hi += right if right >= BASE_LINE_EXT else 0
-    ext = np.flatnonzero(on[lo:hi + 1]) + lo
-    return np.union1d(cols, ext)
+    if lo == int(cols[0]) and hi == int(cols[-1]):
+        return cols
+    sel = np.zeros(n, bool)
+    sel[cols] = True
+    sel[lo:hi + 1] |= on[lo:hi + 1]
+    return np.flatnonzero(sel)
 
 
 class Checks:
@@ -242,6 +259,13 @@ class Checks:
             cols = np.flatnonzero(np.abs(low - r_best) <= max(1, cfg.base_band_px - 1)) + bx
         if cols.size >= BASE_LINE_MIN:
             cols = extend_base(low, has, cols - bx) + bx
+        ends: list = []
+
+        def row_ends() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            """(rows the blob has, its first and last pixel in each), of its bounding box; once."""
+            if not ends:
+                ends.extend((local.any(axis=1), np.argmax(local, axis=1), bw - 1 - np.argmax(local[:, ::-1], axis=1)))
+            return ends[0], ends[1], ends[2]
         # the edge is measured where the base is lowest (a turned box's base slopes up from its
         # nearest corner): the base columns within a row of the lowest of them
         low_cols = cols[low[cols - bx] >= low[cols - bx].max() - 1] if cols.size else cols
@@ -259,7 +283,8 @@ class Checks:
             # a box's sides are its vertical edges, steps as sharp as its base; a darker patch of
             # the floor (a plank's tone in a dim corner, a shadow on it) ends in a ramp of light
             # or along a slanting seam, which a row crosses over many pixels
-            b.edge_px, b.side_px = self.step_widths(gray, bbox, first_row, b.base_cut, has, top_all, low_all, local)
+            b.edge_px, b.side_px = self.step_widths(gray, bbox, first_row, b.base_cut, has, top_all, low_all,
+                                                    row_ends())
             limit = cfg.max_edge_px * (CUT_EDGE_SHARE if b.base_cut else 1.0)
             if b.edge_px is not None and b.edge_px > limit:
                 b.rejected = f"soft {'far side' if b.base_cut else 'base'}: a {b.edge_px:.1f} px ramp"
@@ -286,7 +311,7 @@ class Checks:
             # (a plank in shadow) has sides that lean toward the horizon's vanishing point
             need = max(MIN_SIDE_ROWS // 2,
                        int(VERTICAL_SHARE * self.height_px(b.distance_m, b.lateral_m, cfg.min_height_m)))
-            if bh >= need and self.vertical_side(local, bbox, gray.shape[1], need) is False:
+            if bh >= need and self.vertical_side(row_ends(), bbox, gray.shape[1], need) is False:
                 b.rejected = f"leaning sides: neither follows a vertical line for {need} rows"
         return b
 
@@ -295,30 +320,35 @@ class Checks:
         _, v, _ = self.model.project(np.array([[distance_m, lateral_m, 0.0], [distance_m, lateral_m, height_m]]))
         return float(v[0] - v[1])
 
-    def vertical_side(self, local: np.ndarray, bbox, W: int, rows: int) -> bool | None:
+    def vertical_side(self, row_ends: tuple[np.ndarray, np.ndarray, np.ndarray], bbox, W: int,
+                      rows: int) -> bool | None:
         """Does the blob's left or right outline follow the image of a vertical line (its
         vanishing point `v_nadir`) over `rows` consecutive rows, to within VERTICAL_TOL_PX plus
         VERTICAL_SLACK per row? None when neither side can be measured that long (on the
-        image's border)."""
+        image's border). `row_ends`: the rows of its bounding box it has, its first and last
+        pixel in each (`Checks.blob`)."""
         bx, by, bw, bh = bbox
-        has = local.any(axis=1)
-        first = np.argmax(local, axis=1) + bx
-        last = bw - 1 - np.argmax(local[:, ::-1], axis=1) + bx
-        r = np.arange(bh, dtype=np.float64) + by
+        has, first, last = row_ends
+        r = np.arange(bh, dtype=np.float32)
         tol = VERTICAL_TOL_PX + VERTICAL_SLACK * rows
+        k = np.ones((rows, 1), np.uint8)
         measured = False
-        for col, border in ((first, 0), (last, W - 1)):
+        for col, border in ((first + bx, 0), (last + bx, W - 1)):
             ok = has & (col != border)
-            if np.count_nonzero(ok) < rows:
+            n_ok = int(np.count_nonzero(ok))
+            if n_ok < rows:
                 continue
             measured = True
-            mid = int(np.flatnonzero(ok)[np.count_nonzero(ok) // 2])
-            slope = float(self.model.vertical_slope(float(col[mid]), float(r[mid])))
-            c = np.where(ok, col - slope * (r - r[mid]), np.nan)
-            win = np.lib.stride_tricks.sliding_window_view(c, rows)
-            with np.errstate(invalid="ignore"):
-                spread = win.max(axis=1) - win.min(axis=1)      # NaN where a row is not measured
-            if np.any(spread <= tol):
+            mid = int(np.flatnonzero(ok)[n_ok // 2])
+            slope = float(self.model.vertical_slope(float(col[mid]), float(by + mid)))
+            c = (col - slope * (r - mid)).astype(np.float32)
+            # the spread of each run of `rows` rows (a row not measured spoils its runs): a max and
+            # a min filter along the rows (cv2's, anchored at the middle; the ends count as spoilt)
+            hi = cv2.dilate(np.where(ok, c, VERTICAL_SPOIL).astype(np.float32)[:, None], k,
+                            borderType=cv2.BORDER_CONSTANT, borderValue=VERTICAL_SPOIL)
+            lo = cv2.erode(np.where(ok, c, -VERTICAL_SPOIL).astype(np.float32)[:, None], k,
+                           borderType=cv2.BORDER_CONSTANT, borderValue=-VERTICAL_SPOIL)
+            if np.any(hi - lo <= tol):
                 return True
         return False if measured else None
 
@@ -337,14 +367,16 @@ class Checks:
 
     # -- the outline's step
     def step_widths(self, gray: np.ndarray, bbox, first_row: int, far_side: bool, has: np.ndarray,
-                    top_all: np.ndarray, low_all: np.ndarray, local: np.ndarray | None = None
+                    top_all: np.ndarray, low_all: np.ndarray,
+                    row_ends: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
                     ) -> tuple[float | None, float | None]:
         """How wide (px) the step is across the blob's outline: (its near side, its sides).
 
         The near side is its base (the lowest blob pixel of each column and the floor below it),
         or, for a blob cut by the image's last row, its far side (the highest blob pixel of each
-        column and what is above it). The sides (when `local`, the blob's filled mask in its
-        bounding box, is given, and the blob is at least MIN_SIDE_ROWS high) are its first and last
+        column and what is above it). The sides (when `row_ends`, (rows the blob has, first and last
+        pixel of each row) of its filled mask in its bounding box, is given, and the blob is at
+        least MIN_SIDE_ROWS high) are its first and last
         pixel of each row and the floor to the left and to the right of them; a side on the
         image's border has no floor beyond it and is not measured. Each boundary's lines (columns or rows; the middle 80 %, at most EDGE_MAX_COLS)
         are taken in up to EDGE_GROUPS groups of neighbours; each group's mean profile across the
@@ -359,10 +391,8 @@ class Checks:
         H, W = gray.shape
         specs = [self._lines(np.flatnonzero(has), top_all, low_all, by, bx, not far_side, True,
                              H, W, first_row, CUT_EDGE_QUANTILE if far_side else EDGE_QUANTILE)]
-        if local is not None and bh >= MIN_SIDE_ROWS:
-            rows = local.any(axis=1)
-            first = np.argmax(local, axis=1)
-            last = bw - 1 - np.argmax(local[:, ::-1], axis=1)
+        if row_ends is not None and bh >= MIN_SIDE_ROWS:
+            rows, first, last = row_ends
             r = np.flatnonzero(rows)
             specs.append(self._lines(r, first, last, bx, by, False, False, H, W, first_row, SIDE_QUANTILE))
             specs.append(self._lines(r, first, last, bx, by, True, False, H, W, first_row, SIDE_QUANTILE))
