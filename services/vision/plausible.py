@@ -74,6 +74,9 @@ CUT_NEAREST_M = 0.05      # a blob cut by the last row: its base as near as this
 CUT_EDGE_SHARE = 0.5     # a blob cut by the image's last row: its far side must be this much sharper
 CUT_EDGE_QUANTILE = 0.5  # ... and this quantile of its groups' widths (a box's top edge is sharp all along,
                          #     a shadow's far side only where it crosses a seam or a grout line)
+RAMP_MAX_SLOPE = 0.5      # a base below its densest band: a ramp at most this steep (rows per column) ...
+RAMP_FILL = 0.9           # ... over this share of its columns at least
+RAMP_WIDTH_SHARE = 0.5    # ... and as wide as this share of the blob (a streak below a box is narrower)
 BASE_LINE_MIN = 8         # a base of this many columns or more is extended along its line (extend_base) ...
 BASE_LINE_MAX_SLOPE = 0.1 # ... when that line is this flat (rows per column) ...
 BASE_LINE_TOL_PX = 1.0    # ... by the columns whose lowest pixel is this close to it ...
@@ -256,6 +259,15 @@ class Checks:
         else:
             dense = np.flatnonzero(counts >= 0.8 * top_count)
             r_best = int(rs[dense[0]]) if dense.size else bh - 1                   # the lowest dense band
+            # ... unless the outline goes on down from it to the lowest row as a shallow,
+            # unbroken ramp: a turned box's front edge (its nearest corner the base; the band a
+            # grout line along its far end), not a streak (steep) below it
+            below = np.flatnonzero(low > r_best + 1)
+            if below.size:
+                span = int(below[-1] - below[0]) + 1
+                if (below.size >= RAMP_FILL * span and bh - 1 - r_best <= RAMP_MAX_SLOPE * span
+                        and span >= RAMP_WIDTH_SHARE * bw):
+                    r_best = bh - 1
             cols = np.flatnonzero(np.abs(low - r_best) <= max(1, cfg.base_band_px - 1)) + bx
         if cols.size >= BASE_LINE_MIN:
             cols = extend_base(low, has, cols - bx) + bx

@@ -489,3 +489,17 @@ def test_a_box_a_leg_shadow_touches_is_told_apart_from_the_robots_shadow():
     assert any(r.base_cut and r.rejected.startswith("soft far side") for r in det.rejected)
     assert det.blob.distance_m == pytest.approx(m.ground_point_of(330.0, 336.0)[0], rel=0.02)
     assert abs(det.blob.bbox[0] - 260) <= 2 and abs(det.blob.bbox[0] + det.blob.bbox[2] - 400) <= 2
+
+
+def test_a_turned_boxs_base_is_its_nearest_corner_though_a_line_runs_along_its_far_end():
+    """A turned box's front edge is a shallow ramp in the image, down to its nearest corner; a
+    grout line along the floor at its far end makes the blob's densest band of lowest pixels
+    there (real_61_0119: 0.60 m for 0.51 m). The ramp, unbroken and most of the blob wide, is
+    the base: the distance is its nearest corner's."""
+    cam = load_camera_file(DEFAULT_CAMERA_FILE)
+    m = CameraModel(cam)
+    img = _floor_with(cam, ([[300, 220], [470, 220], [470, 326], [300, 300]], 0.3),
+                      ([[120, 301], [345, 301], [345, 306], [120, 306]], 0.45))
+    det = Pipeline(cam, PipelineConfig()).process(img)
+    assert det.obstacle
+    assert det.blob.distance_m == pytest.approx(m.ground_point_of(465.0, 326.0)[0], rel=0.02)
