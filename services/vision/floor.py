@@ -84,6 +84,13 @@ class FloorFit:
         """T at full-resolution pixel (u, v); 0 above `threshold_v0` (nothing is binarized there)."""
         return int(self.threshold[v - self.threshold_v0, u]) if v >= self.threshold_v0 else 0
 
+    @property
+    def ratios_q(self) -> np.ndarray:
+        """Eq. 3's t of each 1/4-resolution row (`ratio` on every row for a fit made without them)."""
+        if self.ratio_q is not None:
+            return self.ratio_q
+        return np.full(self.log_model_q.shape[0], self.ratio, np.float32)
+
     def window(self, x0: int, y0: int, x1: int, y1: int) -> tuple[np.ndarray, np.ndarray]:
         """B (float32) over the full-resolution window [y0, y1) x [x0, x1), each 1/4-resolution
         value for its 4 x 4 pixels (as `threshold`), and eq. 3's t of each of its rows (float32)."""
@@ -91,8 +98,7 @@ class FloorFit:
         i0, i1 = min(y0 // 4, h4 - 1), min((y1 - 1) // 4 + 1, h4)
         j0, j1 = min(x0 // 4, w4 - 1), min((x1 - 1) // 4 + 1, w4)
         B = np.repeat(np.repeat(np.expm1(self.log_model_q[i0:i1, j0:j1]), 4, axis=0), 4, axis=1)
-        r = (np.repeat(self.ratio_q[i0:i1], 4) if self.ratio_q is not None
-             else np.full(4 * (i1 - i0), self.ratio, np.float32))
+        r = np.repeat(self.ratios_q[i0:i1], 4)
         return B[y0 - 4 * i0:y1 - 4 * i0, x0 - 4 * j0:x1 - 4 * j0], r[y0 - 4 * i0:y1 - 4 * i0]
 
     def floor_at(self, u: float, v: float, scale: tuple[float, float]) -> float:

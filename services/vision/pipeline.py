@@ -160,6 +160,11 @@ GROW_TRIGGER = 0.3        # a blob grows when this share of one side of its boun
 GROW_BASE_PX = 1.5        # a piece's base is at most the box's: a grown blob's base this far above it is not the box
 
 
+def _looser(t: np.ndarray, share: float) -> np.ndarray:
+    """Hysteresis's ratio: `share` of the way from eq. 3's t to the floor model (1)."""
+    return t + share * (1.0 - t)
+
+
 @dataclass
 class Blob:
     """One filled contour and what it tells about the obstacle."""
@@ -697,8 +702,7 @@ class Pipeline:
             return None
         v, u, sid = np.concatenate(vs), np.concatenate(us), np.concatenate(side)
         i, j = np.minimum(v // 4, lq.shape[0] - 1), np.minimum(u // 4, lq.shape[1] - 1)
-        t_q = fit.ratio_q if fit.ratio_q is not None else np.full(lq.shape[0], fit.ratio, np.float32)
-        t_loose = t_q[i] + share * (1.0 - t_q[i])
+        t_loose = _looser(fit.ratios_q[i], share)
         rel_ring = gray[v, u] / np.maximum(np.expm1(lq[i, j]), 1.0)
         n = np.bincount(sid)
 
@@ -741,7 +745,7 @@ class Pipeline:
         B, t = fit.window(x0, y0, x1, y1)
         sy, sx = slice(max(by, y0), min(by + bh, y1)), slice(max(bx, x0), min(bx + bw, x1))
         seed = mask[sy.start - w0:sy.stop - w0, sx.start - u0:sx.stop - u0]
-        t_grow = np.minimum(t + share * (1.0 - t), like)
+        t_grow = np.minimum(_looser(t, share), like)
         T = np.clip(B * t_grow[:, None], 0.0, 255.0).astype(np.uint8)
         loose = cv2.compare(gray[y0:y1, x0:x1], T, cv2.CMP_LT)
         k = self._line_kernel(b.base_v)

@@ -203,8 +203,8 @@ def extend_base(low: np.ndarray, has: np.ndarray, cols: np.ndarray) -> np.ndarra
         if seg.size < g:
             return int(seg.size)
         run = np.ones(seg.size - g + 1, bool)
-        for k in range(g):
-            run &= seg[k:seg.size - g + 1 + k]
+        for i in range(g):
+            run &= seg[i:seg.size - g + 1 + i]
         return int(np.argmax(run)) if run.any() else int(seg.size)
 
     left, right = reach(off[:lo][::-1]), reach(off[hi + 1:])
