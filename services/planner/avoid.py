@@ -57,6 +57,7 @@ class KeepOut:
     R: float
     ident: int = 0
     side: int = 0          # committed side (+1 left, -1 right) or 0
+    p_W: tuple[float, float] | None = None   # its centre in W, when known: clearance is checked there too
 
 
 @dataclass(frozen=True)
@@ -124,6 +125,22 @@ def _smoothed_normals(base: Polyline, s: np.ndarray, window_m: float = 0.15) -> 
         t = np.stack([np.convolve(np.pad(t[:, j], k, mode="edge"), kernel, mode="valid") for j in (0, 1)], axis=1)
         t /= np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-9)
     return np.stack([-t[:, 1], t[:, 0]], axis=1)
+
+
+def _clearance_W(profile: OffsetProfile, d: np.ndarray, active: np.ndarray, discs: list[KeepOut]) -> float:
+    """Least distance (m) from the path of offsets `d` (grid points where `active`) to the edge
+    of the discs whose centre in W is known, measured in W; negative inside one. Path
+    coordinates are not Euclidean round a waypoint's corner: on its inner side an offset
+    larger than the corner's radius folds the path over, and a profile that clears a disc in
+    (s, l) can cross it in W."""
+    known = [k for k in discs if k.p_W is not None]
+    if not known or not active.any():
+        return math.inf
+    pts = profile._base_pts[active] + profile._normals[active] * d[active, None]
+    centres = np.array([k.p_W for k in known], dtype=float)
+    radii = np.array([k.R for k in known])
+    dist = np.linalg.norm(pts[:, None, :] - centres[None, :, :], axis=2) - radii[None, :]
+    return float(dist.min())
 
 
 # ------------------------------------------------------------------ profile construction
@@ -228,6 +245,9 @@ def plan_detour(current: OffsetProfile, s_from: float, discs: list[KeepOut],
             clearance = float(np.min(margin)) if margin.size else math.inf
             if clearance < 0.0:
                 continue
+            clearance = min(clearance, _clearance_W(current, d, active, ahead))
+            if clearance < 0.0:
+                continue
             cost = float(np.sum(np.abs(d[active])) * h + 0.5 * np.sum(np.diff(d[active]) ** 2) / h)
             for k, side in sides.items():
                 if ahead[k].side and ahead[k].side != side:
@@ -242,7 +262,8 @@ def plan_detour(current: OffsetProfile, s_from: float, discs: list[KeepOut],
 
 def clearance_along(profile: OffsetProfile, s_from: float, discs: list[KeepOut]) -> float:
     """Least margin (m) between the profile's path and the keep-out discs, from s_from on, with
-    each disc passed on the side the path is on; negative when the path enters a disc."""
+    each disc passed on the side the path is on, and in W for the discs whose centre there is
+    known; negative when the path enters a disc."""
     s, d = profile.s, profile.d
     active = s >= s_from - 1e-9
     worst = math.inf
@@ -251,4 +272,4 @@ def clearance_along(profile: OffsetProfile, s_from: float, discs: list[KeepOut])
         dist = np.hypot(ds, d - disc.l)[active]
         if dist.size:
             worst = min(worst, float(np.min(dist)) - disc.R)
-    return worst
+    return min(worst, _clearance_W(profile, d, active, discs))

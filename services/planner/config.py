@@ -90,6 +90,10 @@ class PlannerConfig:
     min_depth_m: float = 0.25             # the box's unseen depth is assumed max(width, this)
     robot_half_width_m: float = 0.22      # body centre to the outermost foot, plus the swing
     margin_m: float = 0.08                # clearance kept beyond that
+    goal_aim_within_m: float = 0.12       # the goal itself inside a keep-out disc: a searched path ends at the
+                                          #   free point nearest it within this (at most goal_tolerance_m)
+    goal_free_m: float = 0.05             # a keep-out disc that would cover the goal leaves this much round it
+                                          #   uncovered (down to the obstacle's radius + robot_half_width_m)
     stop_distance_m: float = 0.12         # nearer than this (camera ground point), in the corridor: stop
     confirm_frames: int = 2               # sightings before an obstacle counts
     obstacle_gate_m: float = 0.10         # a sighting within gate_m + gate_per_m * range of a remembered
@@ -97,6 +101,13 @@ class PlannerConfig:
     obstacle_expire_s: float = 1.0        # an unconfirmed obstacle not seen again for this long is dropped
                                           #   (at least 1.5 image_period_s: until the next look)
     obstacle_max_items: int = 32          # obstacles remembered at most (the oldest sighting goes first)
+    # A confirmed obstacle whose whole base the camera sees, and which vision does not report
+    # (vision reports the nearest obstacle: nothing, or one farther by the tolerance), misses a
+    # frame; this many misses with no sighting between them and it is forgotten (0: never).
+    forget_unseen_frames: int = 10
+    forget_unseen_range_m: float = 1.6    # ... only while its near edge is this near (vision is sure there)
+    forget_unseen_tolerance_m: float = 0.15   # ... and nearer by this than what vision reported
+    forget_view_margin: float = 0.08      # its base in from the image's sides and bottom by this share
     too_close_hold_s: float = 1.0
     blocked_hold_s: float = 1.0           # no path at all: stand this long, then look for one again
     back_up_m: float = 0.3                # how far to back up along the path when no detour clears
@@ -126,6 +137,7 @@ class PlannerConfig:
             ("goal_tolerance_m", self.goal_tolerance_m > 0.0), ("tick_s", 0.0 < self.tick_s <= 0.1),
             ("confirm_frames", self.confirm_frames >= 1), ("turn_in_place_rad", 0.0 < self.turn_in_place_rad < math.pi),
             ("robot_half_width_m", self.robot_half_width_m > 0.0), ("margin_m", self.margin_m >= 0.0),
+            ("goal_free_m", self.goal_free_m >= 0.0), ("goal_aim_within_m", self.goal_aim_within_m >= 0.0),
             ("gait", self.gait in GAITS), ("detour.slope_max", self.detour.slope_max > 0.0),
             ("odometry_scale", 0.5 <= self.odometry_scale <= 2.0),
             ("odometry_yaw_scale", 0.5 <= self.odometry_yaw_scale <= 2.0),
@@ -137,6 +149,10 @@ class PlannerConfig:
             ("yaw_smooth_s", 0.0 <= self.yaw_smooth_s <= 2.0),
             ("path_step_m", 0.001 <= self.path_step_m <= 0.5),
             ("obstacle_max_items", self.obstacle_max_items >= 1),
+            ("forget_unseen_frames", self.forget_unseen_frames >= 0),
+            ("forget_unseen_range_m", self.forget_unseen_range_m > 0.0),
+            ("forget_unseen_tolerance_m", self.forget_unseen_tolerance_m >= 0.0),
+            ("forget_view_margin", 0.0 <= self.forget_view_margin < 0.5),
             ("blocked_hold_s", self.blocked_hold_s >= 0.0), ("too_close_hold_s", self.too_close_hold_s >= 0.0),
         ]
         for name, ok in checks:

@@ -31,11 +31,14 @@ def segment_clear(a: np.ndarray, b: np.ndarray, centres: np.ndarray, radii: np.n
 
 def plan_grid(start, goal, centres, radii, default_points, *, cell_m: float = 0.04,
               border_m: float = 1.0, deviation_weight: float = 2.0,
-              start_free_m: float = 0.12, max_cells: int = 200_000) -> np.ndarray | None:
+              start_free_m: float = 0.12, max_cells: int = 200_000,
+              goal_within_m: float = 0.0) -> np.ndarray | None:
     """A path (N, 2) in W from `start` to `goal` outside the discs, or None when there is none.
 
     `start_free_m`: cells this close to the start are never blocked (the robot may stand just
-    inside a disc whose estimate grew; it may walk out of it)."""
+    inside a disc whose estimate grew; it may walk out of it). `goal_within_m`: when the goal's
+    cell is inside a disc, the path ends instead at the free cell nearest the goal within this
+    distance of it (a goal is reached within a tolerance); 0: the goal or nothing."""
     start = np.asarray(start, dtype=float)
     goal = np.asarray(goal, dtype=float)
     centres = np.asarray(centres, dtype=float).reshape(-1, 2)
@@ -75,7 +78,12 @@ def plan_grid(start, goal, centres, radii, default_points, *, cell_m: float = 0.
 
     s_cell, g_cell = cell_of(start), cell_of(goal)
     if blocked[g_cell]:
-        return None
+        near = ~blocked & (np.hypot(X - goal[0], Y - goal[1]) <= goal_within_m)
+        if not near.any():
+            return None
+        d = np.where(near, np.hypot(X - goal[0], Y - goal[1]), np.inf)
+        i, j = np.unravel_index(int(np.argmin(d)), d.shape)
+        g_cell, goal = (int(i), int(j)), P[i, j].copy()
     steps = [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)]
     lengths = [cell_m * math.hypot(dx, dy) for dx, dy in steps]
     g_cost = {s_cell: 0.0}

@@ -72,7 +72,8 @@ class Replanner:
         # while it slows down, so the new path begins with that bit of its current motion
         v_B = np.zeros(2) if last_cmd.stop else np.array([last_cmd.vx_mps, last_cmd.vy_mps])
         p_stop = pose.p + rot2(pose.yaw) @ v_B * cfg.stop_lag_s
-        free = plan_grid(p_stop, cfg.goal, centres, radii, self.default_points)
+        free = plan_grid(p_stop, cfg.goal, centres, radii, self.default_points,
+                         goal_within_m=min(cfg.goal_aim_within_m, cfg.goal_tolerance_m))
         if free is not None and np.linalg.norm(p_stop - pose.p) > 1e-3:
             free = np.vstack([pose.p, free])
         if free is not None and len(free) >= 2:

@@ -170,6 +170,9 @@ def test_a_box_seen_corner_on_gets_the_depth_and_radius_of_its_bounding_box():
     assert p_C == pytest.approx(x_g + diag / 2, abs=0.03)          # half the diagonal beyond the corner
     face_on = dc.replace(det, bbox=np.array([u_l + 0.5, v_row - 60.0, 1.0, 60.0]), width_m=0.30)
     assert bbox_width_m(face_on, cam) < 0.01                        # a narrow bbox changes nothing
+    for cut in ([0.0, v_row - 60.0, u_r + 0.5, 60.0], [u_l + 0.5, v_row - 60.0, cam.width - u_l - 0.5, 60.0]):
+        # a bbox cut by the image's side (a blob running out of view) measures the image: no extent
+        assert bbox_width_m(dc.replace(det, bbox=np.array(cut)), cam) == 0.0
 
 
 def test_obstacle_memory_forgets_an_unconfirmed_one_frame_sighting():

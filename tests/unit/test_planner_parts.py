@@ -115,7 +115,7 @@ def test_too_close_means_near_and_in_the_corridor(distance, bearing, expected):
 
 
 def test_obstacles_left_behind_are_forgotten_and_discs_are_in_path_coordinates():
-    cfg = PlannerConfig(forget_behind_m=0.6)
+    cfg = PlannerConfig(forget_behind_m=0.6, goal=(4.0, 1.0))
     tr = ObstacleTracker(cfg, CAM)
     base = Polyline([(0.0, 0.0), (4.0, 0.0)])
     for it in ((1.0, 0.1), (3.0, -0.2)):
@@ -129,6 +129,106 @@ def test_obstacles_left_behind_are_forgotten_and_discs_are_in_path_coordinates()
     tr.forget_passed(base, s_robot=2.5)        # the first is 1.5 m behind, the second ahead
     (left,) = tr.confirmed()
     np.testing.assert_allclose(left.p_W, [3.0, -0.2], atol=1e-12)
+
+
+def test_a_keep_out_disc_leaves_the_goal_free_but_never_shrinks_to_touching():
+    cfg = PlannerConfig(goal=(3.0, 0.0), robot_half_width_m=0.22, margin_m=0.08, goal_free_m=0.05)
+    tr = ObstacleTracker(cfg, CAM)
+    for centre in ((1.0, 0.0), (2.5, 0.0), (2.8, 0.0)):     # far from the goal, near it, nearer still
+        for k in range(2):
+            tr.memory.add(centre, 0.15, 1.0, 0.1 * k)
+    _centres, radii = tr.disc_arrays()
+    # 0.45 as it is; 0.5 - 0.05 = 0.45 from the goal would cover it by nothing: 0.45 still;
+    # 0.2 - 0.05 = 0.15 would leave the robot touching: its radius + half width, 0.37
+    assert radii == pytest.approx([0.45, 0.45, 0.37])
+    tr.memory.items[1].p_W = np.array([2.6, 0.0])          # 0.4 from the goal: cut to 0.35 ...
+    tr.memory.items[1].radius_m = 0.12                      # ... which is more than 0.12 + 0.22
+    assert tr.disc_arrays()[1][1] == pytest.approx(0.35)
+    assert [d.R for d in tr.discs(Polyline([(0.0, 0.0), (3.0, 0.0)]))] == pytest.approx(list(tr.disc_arrays()[1]))
+
+
+def _no_obstacle(seq: int, stamp: float) -> ObstacleDetection:
+    return ObstacleDetection(stamp=stamp, seq=seq, frame_seq=seq, frame_stamp=stamp, obstacle=False)
+
+
+def _remembered(tr: ObstacleTracker, *centres) -> None:
+    for c in centres:
+        for k in range(2):                                   # seen twice: confirmed
+            tr.memory.add(c, 0.15, 1.0, 0.1 * k)
+
+
+def test_an_obstacle_in_plain_view_that_vision_does_not_report_is_forgotten():
+    cfg = PlannerConfig(forget_unseen_frames=3, forget_unseen_range_m=1.6, forget_unseen_tolerance_m=0.15)
+    tr = ObstacleTracker(cfg, CAM)
+    here = lambda _t: Pose2(0.0, 0.0, 0.0, 0.0)            # noqa: E731  facing +x
+    # ahead (in view), behind the robot, and ahead but beyond forget_unseen_range_m
+    _remembered(tr, (1.2, 0.0), (-1.0, 0.0), (2.6, 0.0))
+    for seq in (1, 2):
+        tr.look(_no_obstacle(seq, 0.1 * seq), 0.1 * seq, here)
+    assert [it.n_missed for it in tr.confirmed()] == [2, 0, 0]
+    tr.look(_no_obstacle(3, 0.3), 0.3, here)                  # the third miss in a row
+    assert sorted(tuple(it.p_W) for it in tr.confirmed()) == [(-1.0, 0.0), (2.6, 0.0)]
+
+
+def test_an_obstacle_behind_the_one_reported_or_seen_again_is_kept():
+    cfg = PlannerConfig(forget_unseen_frames=2)
+    tr = ObstacleTracker(cfg, CAM)
+    here = lambda _t: Pose2(0.0, 0.0, 0.0, 0.0)            # noqa: E731
+    _remembered(tr, (1.3, 0.0))                              # its near edge 1.3 - 0.15 - 0.11 = 1.04 ahead of the camera
+    for seq in range(1, 6):                                  # vision reports one nearer: it may hide this one
+        tr.look(det(0.5, seq=seq, stamp=0.1 * seq), 0.1 * seq, here)
+    far = [it for it in tr.confirmed() if it.p_W[0] > 1.0]
+    assert len(far) == 1 and far[0].n_missed == 0
+    tr.look(_no_obstacle(6, 0.6), 0.6, here)                 # one miss, then it is seen again
+    assert far[0].n_missed == 1
+    tr.look(det(1.04, seq=7, stamp=0.7), 0.7, here)
+    assert far[0].n_missed == 0 and far[0] in tr.confirmed()
+    tr.look(_no_obstacle(8, 0.8), 0.8, here)                 # so two more misses are needed
+    assert far[0] in tr.confirmed()
+
+
+def test_an_obstacle_at_the_image_side_is_not_in_plain_view():
+    tr = ObstacleTracker(PlannerConfig(), CAM)
+    _remembered(tr, (1.0, 0.0), (1.0, 0.55), (0.3, 0.0))   # ahead; half out of the left side; under the bottom row
+    here = Pose2(0.0, 0.0, 0.0, 0.0)
+    ahead, side, under = tr.confirmed()
+    assert tr.in_plain_view(ahead, here) == pytest.approx(1.0 - 0.11 - 0.15)
+    assert tr.in_plain_view(side, here) is None
+    assert tr.in_plain_view(under, here) is None
+    turned = Pose2(0.0, 0.0, 0.0, math.atan2(0.55, 1.0))     # facing it, it is in view
+    assert tr.in_plain_view(side, turned) is not None
+
+
+def test_the_grid_search_ends_near_a_goal_that_a_disc_covers_only_when_told_it_may():
+    from services.planner.grid import plan_grid, segment_clear
+
+    centres, radii = np.array([[1.0, 0.0], [2.1, 0.05]]), np.array([0.3, 0.13])   # the second covers the goal
+    straight = np.array([[0.0, 0.0], [2.0, 0.0]])
+    assert plan_grid((0.0, 0.0), (2.0, 0.0), centres, radii, straight) is None
+    path = plan_grid((0.0, 0.0), (2.0, 0.0), centres, radii, straight, goal_within_m=0.15)
+    assert path is not None
+    end = path[-1]
+    assert 0.0 < np.linalg.norm(end - (2.0, 0.0)) <= 0.15
+    assert np.all(np.linalg.norm(centres - end, axis=1) >= radii)
+    assert all(segment_clear(a, b, centres, radii) for a, b in zip(path[:-1], path[1:]))
+    # nothing free that near the goal: no path
+    assert plan_grid((0.0, 0.0), (2.0, 0.0), centres, np.array([0.3, 0.4]), straight, goal_within_m=0.15) is None
+
+
+def test_clearance_round_a_corner_is_measured_in_W_where_the_centre_is_known():
+    """Inside a waypoint's corner an offset larger than the corner folds the path over: a disc
+    that (s, l) say is 0.1 m clear is crossed in W."""
+    from services.planner.avoid import KeepOut, OffsetProfile, path_coords
+
+    base = Polyline([(0.0, 0.0), (1.0, 0.0), (1.0, 1.0)])         # a left turn of 90 deg
+    zero = OffsetProfile(base, 0.01)
+    inner = zero.copy_with(np.full(len(zero.s), 0.5))               # 0.5 m to the left all along
+    c = np.array([0.6, 0.3])
+    s, l = path_coords(base, c)
+    assert clearance_along(inner, 0.0, [KeepOut(s, l, 0.1)]) == pytest.approx(0.1, abs=1e-3)
+    assert clearance_along(inner, 0.0, [KeepOut(s, l, 0.1, p_W=(0.6, 0.3))]) < -0.05
+    pts = inner.points(0.0, step_m=0.01)
+    assert np.min(np.linalg.norm(pts - c, axis=1)) < 0.1            # the path does cross it
 
 
 # ------------------------------------------------------------------ the mission state machine
