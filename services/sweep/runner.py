@@ -48,29 +48,36 @@ class Job:
     texture: Path | None = None    # the floor's image file, when the scenario names one
 
 
+def _index_meta(folder: Path) -> dict[str, tuple[int | None, int | None]]:
+    """File name -> (seed, index) from a folder's index.json (`hexapod courses`); {} without one."""
+    idx = folder / "index.json"
+    if not idx.is_file():
+        return {}
+    try:
+        doc = json.loads(idx.read_text())
+        return {c["file"]: (doc.get("seed"), c.get("index")) for c in doc.get("courses", [])}
+    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise ConfigError(idx, "courses", f"not a courses index ({exc})") from None
+
+
 def collect(inputs: list[str]) -> list[Job]:
-    """The runs: each file, or each *.toml of a folder (sorted); seeds from a folder's index.json.
-    ConfigError (file, field, why) for a missing or bad file."""
+    """The runs: each file, or each *.toml of a folder (sorted); seeds from the index.json of the
+    folder (or of a file's folder). ConfigError (file, field, why) for a missing or bad file."""
     from shared.scenario import load_scenario
 
     files: list[tuple[Path, int | None, int | None]] = []
+    metas: dict[Path, dict[str, tuple[int | None, int | None]]] = {}
     for item in inputs:
         p = Path(item)
         if p.is_dir():
-            meta: dict[str, tuple[int | None, int | None]] = {}
-            idx = p / "index.json"
-            if idx.is_file():
-                try:
-                    doc = json.loads(idx.read_text())
-                    meta = {c["file"]: (doc.get("seed"), c.get("index")) for c in doc.get("courses", [])}
-                except (json.JSONDecodeError, KeyError, TypeError) as exc:
-                    raise ConfigError(idx, "courses", f"not a courses index ({exc})") from None
+            meta = metas.setdefault(p, _index_meta(p))
             tomls = sorted(p.glob("*.toml"))
             if not tomls:
                 raise ConfigError(p, "", "no *.toml scenario files in this folder")
             files += [(f, *meta.get(f.name, (None, None))) for f in tomls]
         elif p.is_file():
-            files.append((p, None, None))
+            meta = metas.setdefault(p.parent, _index_meta(p.parent))
+            files.append((p, *meta.get(p.name, (None, None))))
         else:
             raise ConfigError(p, "", "no such file or folder")
     jobs, used = [], set()

@@ -1,10 +1,11 @@
-"""The sweep's verdicts and summary (services/sweep/summary.py): pure logic."""
+"""The sweep's verdicts and summary (services/sweep/summary.py, pure logic), and the runs it collects."""
 
 from __future__ import annotations
 
 import pytest
 
 from services.sweep.summary import METRICS, distribution, quantile, summarize, table, verdict, wilson_interval
+from shared.config import ConfigError
 
 
 def test_the_wilson_interval_matches_the_textbook_values_and_stays_in_0_1():
@@ -61,3 +62,21 @@ def test_the_summary_counts_rates_distributions_and_failures():
     text = table(s)
     assert "success rate 80.0 %" in text and "c8.toml (seed 5, course 8): collision" in text
     assert "error: lockstep stalled" in text
+
+
+def test_a_course_named_alone_gets_its_seed_and_index_from_its_folder(tmp_path):
+    import json as _json
+
+    from services.sweep.runner import collect
+
+    for name in ("course_0003.toml", "other.toml"):
+        (tmp_path / name).write_text('name = "c"\nduration_s = 5.0\n[robot]\nstart = [0.0, 0.0, 0.0]\n'
+                                     '[goal]\nposition = [1.0, 0.0]\n')
+    (tmp_path / "index.json").write_text(_json.dumps({"seed": 7, "courses": [{"file": "course_0003.toml", "index": 3}]}))
+    (alone,) = collect([str(tmp_path / "course_0003.toml")])
+    assert (alone.seed, alone.index) == (7, 3)
+    by_folder = {j.file.name: (j.seed, j.index) for j in collect([str(tmp_path)])}
+    assert by_folder == {"course_0003.toml": (7, 3), "other.toml": (None, None)}   # not in the index
+    (tmp_path / "index.json").write_text("[1, 2")                                    # a broken index names itself
+    with pytest.raises(ConfigError, match="index.json"):
+        collect([str(tmp_path / "other.toml")])
