@@ -67,16 +67,22 @@ def collect(inputs: list[str]) -> list[Job]:
 
     files: list[tuple[Path, int | None, int | None]] = []
     metas: dict[Path, dict[str, tuple[int | None, int | None]]] = {}
+
+    def meta_of(folder: Path) -> dict[str, tuple[int | None, int | None]]:
+        if folder not in metas:                  # each folder's index.json is read once
+            metas[folder] = _index_meta(folder)
+        return metas[folder]
+
     for item in inputs:
         p = Path(item)
         if p.is_dir():
-            meta = metas.setdefault(p, _index_meta(p))
+            meta = meta_of(p)
             tomls = sorted(p.glob("*.toml"))
             if not tomls:
                 raise ConfigError(p, "", "no *.toml scenario files in this folder")
             files += [(f, *meta.get(f.name, (None, None))) for f in tomls]
         elif p.is_file():
-            meta = metas.setdefault(p.parent, _index_meta(p.parent))
+            meta = meta_of(p.parent)
             files.append((p, *meta.get(p.name, (None, None))))
         else:
             raise ConfigError(p, "", "no such file or folder")
