@@ -153,7 +153,7 @@ def run_service_mode(args, cfg: SimConfig) -> int:
         from shared.service import run_service
         return run_service(SimNode(sim, cfg), args, robot_id)
     finally:
-        sim.close()                  # frees the renderer on the camera thread, where its GL context is
+        sim.close()                  # stops the camera process
 
 
 def run_lockstep_service(args, cfg: SimConfig, sim, scenario, robot_id: str) -> int:

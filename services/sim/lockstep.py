@@ -6,8 +6,8 @@ shared.service.NodeRunner) and as a Zenoh *client* of one router, so that everyt
 receives comes in over one link, in the order the router got it. The sim (`LockstepMaster`)
 then runs each control period k (t = k * 20 ms) as one handshake:
 
-  1. camera frame due at t: capture it (the state at t). It renders on the sim's camera thread
-     while steps 2-4 run, and is delivered `camera_latency_s` later (a whole number L of
+  1. camera frame due at t: capture it (the state at t). It renders in the sim's camera process
+     (services.sim.camera_process) while steps 2-4 run, and is delivered `camera_latency_s` later (a whole number L of
      control periods): at the end of period k + L - 1 the sim publishes `camera/image` (stamp
      t, seq f) and waits for the `vision/obstacle` of frame f. The detection reaches the planner
      before the next clock does: the router forwarded it to the planner in the same pass in
@@ -265,7 +265,7 @@ class LockstepMaster:
         cfg, keys, sim = self.cfg, self.keys, self.sim
         t = self.t
         ls = cfg.lockstep
-        # 1. camera: capture the state at t; the frame renders on the camera thread meanwhile
+        # 1. camera: capture the state at t; the frame renders in the camera process meanwhile
         if cfg.camera and cfg.controls_per_frame and self.k % cfg.controls_per_frame == 0:
             self.frame_seq += 1
             sim.capture()

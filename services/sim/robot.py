@@ -27,18 +27,16 @@ foot friction, leg link masses and a payload, the servos' supply (stall torque a
 shared.robot.vary_robot), the camera's exposure and noise (on every frame), and a servo latency
 (each target applied whole control periods later).
 
-The camera renders on a thread of its own (`capture()` then `frame()`), from a second context
-that holds a copy of the positions at the capture: a frame of the state at t renders while the
-physics steps on from t (the VTK renderer and Drake's stepping both run outside Python's lock).
-The world is built on that thread and every render of one SimRobot, `render_bgr()` included,
-runs there: the renderer's GL context is current on that thread only.
+The camera renders in a process of its own (services.sim.camera_process: `capture()` sends the
+positions at t, `frame()` takes the frame): a frame of the state at t renders while the physics
+steps on from t. pydrake holds Python's lock through a render, so a render on a thread of this
+process would stop the physics loop for as long; the physics world here has no renderer.
 """
 
 from __future__ import annotations
 
 import collections
 import math
-from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -48,15 +46,6 @@ from shared import control
 from shared.camera import CameraFile, default_camera
 from shared.robot import N_JOINTS, Robot, default_robot, vary_robot
 from shared.scenario import Scenario
-
-
-def camera_effects(img: np.ndarray, exposure: float, noise_sigma: float, rng: np.random.Generator) -> np.ndarray:
-    """A frame (uint8) with its brightness times `exposure` and Gaussian noise of `noise_sigma`
-    grey levels, clipped to 0..255."""
-    out = img.astype(np.float32) * np.float32(exposure)
-    if noise_sigma > 0.0:
-        out += rng.standard_normal(img.shape, dtype=np.float32) * np.float32(noise_sigma)
-    return np.rint(np.clip(out, 0.0, 255.0, out=out), out=out).astype(np.uint8)
 
 
 CONTACT_BOUND_MARGIN_M = 0.005     # the contact query runs once the bounding spheres are this close
@@ -134,38 +123,43 @@ class SimRobot:
     def __init__(self, scenario: Scenario, cfg: SimConfig = SimConfig(), *, camera_file: CameraFile | None = None,
                  robot: Robot | None = None, render: bool | None = None, mu_foot_floor: float | None = None):
         render = cfg.camera if render is None else render
-        # With the camera, the world is built on the camera thread: the VTK renderer makes its GL
-        # context current on the thread that creates it, and every render then runs there.
-        self._render_thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sim-camera") if render else None
-        self._capture: Future | None = None
-        self.render_time_s = 0.0             # spent rendering on the camera thread
-        build = lambda: self._build(scenario, cfg, camera_file, robot, render, mu_foot_floor)  # noqa: E731
-        if self._render_thread is None:
-            build()
-        else:
-            self._render_thread.submit(build).result()
-
-    def _build(self, scenario: Scenario, cfg: SimConfig, camera_file: CameraFile | None, robot: Robot | None,
-               render: bool, mu_foot_floor: float | None) -> None:
-        from pydrake.multibody.tree import PdControllerGains
-        from pydrake.systems.analysis import Simulator
-        from pydrake.systems.framework import DiagramBuilder
-
-        from drake_model.camera import add_camera
-        from drake_model.model import actuator_indices
-        from drake_model.world import build_world, set_robot_pose, standing_q
-
-        self.cfg = cfg
-        self.scenario = scenario
         var = scenario.variation
         if robot is None:
             robot = vary_robot(default_robot(), link_mass_scale=var.link_mass_scale, payload_kg=var.payload_kg,
                                supply_voltage_V=var.supply_voltage_V or None)
         if mu_foot_floor is None and var.foot_friction > 0.0:
             mu_foot_floor = var.foot_friction
+        camera_file = camera_file if camera_file is not None else default_camera()
+        self._camera = None
+        if render:             # the camera process builds its world while this one builds the physics
+            from services.sim.camera_process import CameraProcess, RenderScene
+            self._camera = CameraProcess(RenderScene(scenario=scenario, robot=robot, camera_file=camera_file,
+                                                     time_step_s=cfg.time_step_s,
+                                                     contact_approximation=cfg.contact_approximation,
+                                                     mu_foot_floor=mu_foot_floor))
+        self._capturing = False
+        try:
+            self._build(scenario, cfg, camera_file, robot, mu_foot_floor)
+            if self._camera is not None:
+                self._camera.wait_ready()
+        except BaseException:
+            self.close()
+            raise
+
+    def _build(self, scenario: Scenario, cfg: SimConfig, camera_file: CameraFile, robot: Robot,
+               mu_foot_floor: float | None) -> None:
+        from pydrake.multibody.tree import PdControllerGains
+        from pydrake.systems.analysis import Simulator
+        from pydrake.systems.framework import DiagramBuilder
+
+        from drake_model.model import actuator_indices
+        from drake_model.world import build_world, set_robot_pose, standing_q
+
+        self.cfg = cfg
+        self.scenario = scenario
+        var = scenario.variation
         self.robot = r = robot
-        self.camera_file = camera_file if camera_file is not None else default_camera()
-        self._noise = np.random.default_rng(var.seed)
+        self.camera_file = camera_file
         self._servo_delay = int(round(var.servo_latency_s / cfg.control_period_s))
         self._delayed: collections.deque = collections.deque()
         builder = DiagramBuilder()
@@ -183,12 +177,7 @@ class SimRobot:
             for j, name in enumerate(self._joint_names()):
                 plant.GetJointActuatorByName(name, w.robot).set_controller_gains(
                     PdControllerGains(p=float(self.kp[j]), d=float(self.kd[j])))
-        self.sensor = add_camera(builder, w, self.camera_file) if render else None
         self.diagram = builder.Build()
-        self._render_ctx = self._render_pctx = None
-        if self.sensor is not None:
-            self._render_ctx = self.diagram.CreateDefaultContext()
-            self._render_pctx = plant.GetMyMutableContextFromRoot(self._render_ctx)
         self.simulator = Simulator(self.diagram)
         self.context = self.simulator.get_mutable_context()
         self.pctx = plant.GetMyMutableContextFromRoot(self.context)
@@ -303,7 +292,7 @@ class SimRobot:
                 u[self._u_index] = tau
                 self._actuation.FixValue(self.pctx, u)
             t += dt
-            self.simulator.AdvanceTo(t)
+            self.simulator.AdvanceTo(t, interruptible=False)
             tau_applied = np.asarray(self._net.Eval(self.pctx))[self._u_index]
             np.maximum(period, np.abs(tau_applied) / self.stall, out=period)
             np.maximum(peak, period, out=peak)
@@ -372,35 +361,27 @@ class SimRobot:
         v = self.plant.GetVelocities(self.pctx)
         return x[self.qi].copy(), v[self.vi].copy()
 
+    @property
+    def render_time_s(self) -> float:
+        """Seconds spent rendering, in the camera process."""
+        return self._camera.render_time_s if self._camera is not None else 0.0
+
     def capture(self) -> None:
-        """Start rendering the camera's frame of the state now, on the camera thread; `frame()`
+        """Start rendering the camera's frame of the state now, in the camera process; `frame()`
         returns it. One capture at a time."""
-        if self._render_thread is None:
+        if self._camera is None:
             raise RuntimeError("the camera is off (SimConfig.camera = false)")
-        if self._capture is not None:
+        if self._capturing:
             raise RuntimeError("capture(): the previous frame was not taken with frame()")
-        q = self.plant.GetPositions(self.pctx).copy()
-        self._capture = self._render_thread.submit(self._render_at, q)
+        self._camera.submit(self.plant.GetPositions(self.pctx))
+        self._capturing = True
 
     def frame(self) -> np.ndarray:
         """The frame of the last `capture()`, (H, W, 3) uint8 in OpenCV's BGR order (waits for it)."""
-        if self._capture is None:
+        if not self._capturing:
             raise RuntimeError("frame(): no capture() in progress")
-        fut, self._capture = self._capture, None
-        return fut.result()
-
-    def _render_at(self, q: np.ndarray) -> np.ndarray:
-        import time
-
-        from drake_model.camera import color_image
-        t0 = time.perf_counter()
-        self.plant.SetPositions(self._render_pctx, q)
-        img = color_image(self.sensor, self._render_ctx, bgr=True)
-        var = self.scenario.variation
-        if var.camera_exposure != 1.0 or var.camera_noise_sigma > 0.0:
-            img = camera_effects(img, var.camera_exposure, var.camera_noise_sigma, self._noise)
-        self.render_time_s += time.perf_counter() - t0
-        return img
+        self._capturing = False
+        return self._camera.result()
 
     def render_bgr(self) -> np.ndarray:
         """The camera's colour frame now, (H, W, 3) uint8 in OpenCV's BGR order."""
@@ -408,21 +389,7 @@ class SimRobot:
         return self.frame()
 
     def close(self) -> None:
-        """Release the world on the camera thread (its GL context is current there, and VTK
-        frees it when the last context goes), then stop the thread. The SimRobot is unusable
-        afterwards."""
-        if self._render_thread is None:
-            return
-        if self._capture is not None:
-            self._capture.result()
-            self._capture = None
-
-        def release() -> None:
-            import gc
-            for name in ("simulator", "context", "pctx", "_render_ctx", "_render_pctx", "sensor", "diagram",
-                         "world", "plant", "_desired", "_actuation", "_net", "_body", "_tibias"):
-                self.__dict__.pop(name, None)
-            gc.collect()
-        self._render_thread.submit(release).result()
-        self._render_thread.shutdown(wait=True)
-        self._render_thread = None
+        """Stop the camera process. The SimRobot can still step, but no longer render."""
+        if self._camera is not None:
+            self._camera.close()
+            self._camera = None

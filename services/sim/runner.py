@@ -241,7 +241,7 @@ def run_closed_loop(opts: RunOptions, *, progress=None) -> dict:
             "lockstep_resends": master.stats.resends,
             "startup_s": round(startup_s, 3),
             "time_s": {k: round(v, 2) for k, v in sorted({**master.stats.waits,
-                                                            "render_thread": sim.render_time_s}.items())},
+                                                            "render_process": sim.render_time_s}.items())},
             "camera_latency_s": cfg.camera_latency_s,
             "camera_rate_hz": cfg.camera_rate_hz if cfg.camera else 0.0,
             "rerun_recording": str(opts.rerun_save) if opts.rerun_save else None,

@@ -182,7 +182,7 @@ def test_a_silent_vision_fails_at_the_frames_delivery_and_is_named(latency_s):
 
 
 def test_a_captured_frame_is_the_state_at_the_capture_not_at_its_delivery():
-    """The frame rendered on the camera thread while the physics steps on equals the frame
+    """The frame rendered in the camera process while the physics steps on equals the frame
     rendered there and then, and differs from one rendered at the delivery."""
     scn = Scenario(name="t", duration_s=5.0, robot=RobotStart(), goal=Goal(position=(1.0, 0.0)),
                    obstacles=(Obstacle(center=(0.7, 0.0), size=(0.25, 0.25, 0.25)),))

@@ -1,0 +1,83 @@
+"""The sim camera's own process (services.sim.camera_process): its frames are the frames a
+renderer in this process makes of the same positions, exposure and noise included, and a
+process that dies or cannot build its world is named in the error, not waited on forever."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from services.sim.camera_process import CameraProcess, CameraProcessError, RenderScene, _Renderer
+from services.sim.config import SimConfig
+from services.sim.robot import SimRobot
+from shared.camera import default_camera
+from shared.robot import default_robot
+from shared.scenario import Goal, Obstacle, RobotStart, Scenario, Variation
+
+pytest.importorskip("pydrake")
+
+
+def _scenario(**variation) -> Scenario:
+    return Scenario(name="camera process", duration_s=1.0, robot=RobotStart(), goal=Goal(position=(3.0, 0.0)),
+                    obstacles=(Obstacle(center=(0.9, 0.1), size=(0.25, 0.25, 0.25)),),
+                    variation=Variation(**variation))
+
+
+def test_frames_are_those_of_a_renderer_in_this_process_noise_included():
+    scn = _scenario(camera_exposure=0.8, camera_noise_sigma=4.0, seed=7)
+    sim = SimRobot(scn, SimConfig())
+    try:
+        here = _Renderer(RenderScene(scenario=scn, robot=sim.robot, camera_file=sim.camera_file,
+                                     time_step_s=sim.cfg.time_step_s,
+                                     contact_approximation=sim.cfg.contact_approximation))
+        frames, expected = [], []
+        for _frame in range(2):
+            sim.set_targets(sim.q_target, np.zeros(18))
+            for _ in range(10):
+                sim.advance()                     # the robot settles and the frame changes
+            q = sim.plant.GetPositions(sim.pctx).copy()
+            sim.capture()
+            sim.advance()                         # the physics goes on while the frame renders
+            frames.append(sim.frame())
+            expected.append(here.render(q))
+        assert frames[0].shape == (480, 640, 3) and frames[0].dtype == np.uint8
+        for got, want in zip(frames, expected):
+            np.testing.assert_array_equal(got, want)
+        assert not np.array_equal(frames[0], frames[1])          # noise differs frame to frame
+        assert sim.render_time_s > 0.0
+    finally:
+        sim.close()
+
+
+def test_a_camera_process_that_died_is_named_in_the_error():
+    sim = SimRobot(_scenario(), SimConfig())
+    try:
+        sim._camera._proc.kill()
+        sim._camera._proc.wait(10.0)
+        with pytest.raises(CameraProcessError, match="exited"):
+            sim.capture()                 # the frame's positions cannot be sent ...
+            sim.frame()                   # ... or, had they been buffered, its frame never comes
+    finally:
+        sim.close()
+
+
+def test_a_world_the_camera_process_cannot_build_sends_its_traceback():
+    cam = CameraProcess(RenderScene(scenario=_scenario(), robot=default_robot(), camera_file=default_camera(),
+                                    time_step_s=0.004, contact_approximation="no such approximation"))
+    try:
+        with pytest.raises(CameraProcessError, match="contact_approximation must be"):
+            cam.wait_ready()
+    finally:
+        cam.close()
+
+
+def test_the_camera_process_ends_when_the_sim_end_of_its_socket_closes():
+    cam = CameraProcess(RenderScene(scenario=_scenario(), robot=default_robot(), camera_file=default_camera(),
+                                    time_step_s=0.004, contact_approximation="lagged"))
+    try:
+        cam.wait_ready()
+        cam._conn.close()             # what the sim's process ending does to it
+        assert cam._proc.wait(30.0) == 0
+    finally:
+        if cam._proc.poll() is None:
+            cam._proc.kill()
