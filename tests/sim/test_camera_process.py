@@ -23,6 +23,11 @@ def _scenario(**variation) -> Scenario:
                     variation=Variation(**variation))
 
 
+def _camera_process(contact_approximation: str = "lagged") -> CameraProcess:
+    return CameraProcess(RenderScene(scenario=_scenario(), robot=default_robot(), camera_file=default_camera(),
+                                     time_step_s=0.004, contact_approximation=contact_approximation))
+
+
 def test_frames_are_those_of_a_renderer_in_this_process_noise_included():
     scn = _scenario(camera_exposure=0.8, camera_noise_sigma=4.0, seed=7)
     sim = SimRobot(scn, SimConfig())
@@ -62,8 +67,7 @@ def test_a_camera_process_that_died_is_named_in_the_error():
 
 
 def test_a_world_the_camera_process_cannot_build_sends_its_traceback():
-    cam = CameraProcess(RenderScene(scenario=_scenario(), robot=default_robot(), camera_file=default_camera(),
-                                    time_step_s=0.004, contact_approximation="no such approximation"))
+    cam = _camera_process(contact_approximation="no such approximation")
     try:
         with pytest.raises(CameraProcessError, match="contact_approximation must be"):
             cam.wait_ready()
@@ -72,8 +76,7 @@ def test_a_world_the_camera_process_cannot_build_sends_its_traceback():
 
 
 def test_the_camera_process_ends_when_the_sim_end_of_its_socket_closes():
-    cam = CameraProcess(RenderScene(scenario=_scenario(), robot=default_robot(), camera_file=default_camera(),
-                                    time_step_s=0.004, contact_approximation="lagged"))
+    cam = _camera_process()
     try:
         cam.wait_ready()
         cam._conn.close()             # what the sim's process ending does to it
