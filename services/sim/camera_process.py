@@ -9,10 +9,9 @@ its own renders while the physics steps on, on the other core.
 fresh interpreter: nothing of the parent's threads or Drake state is copied, and the caller's
 main module is not imported again), talking over a socket pair (multiprocessing's Connection:
 the scene and each q pickled, each frame's bytes read into one buffer). It builds its world
-while the caller goes on
-(`wait_ready()` waits for it): the same
-`drake_model.world.build_world` of the same scenario, robot and camera file as the physics world
-(`RenderScene`), with the camera (`drake_model.camera.add_camera`). It keeps no dynamics of its
+while the caller goes on (`wait_ready()` waits for it): the same `drake_model.world.build_world`
+of the same scenario, robot and camera file as the physics world (`RenderScene`), with the
+camera (`drake_model.camera.add_camera`). It keeps no dynamics of its
 own: `submit(q)` sends the physics plant's positions (the whole plant's q, the same layout in
 both worlds), the process sets them, renders and applies the scenario's camera exposure and
 noise (`camera_effects`, its generator seeded with the scenario's variation seed, one draw per
@@ -163,6 +162,7 @@ class CameraProcess:
         self.frames = 0
         self.shape: tuple[int, ...] | None = None
         self._buf = bytearray()
+        self.returncode: int | None = None
 
     def wait_ready(self) -> None:
         """Wait until the process has built its world and rendered a first frame (submit() waits
@@ -212,20 +212,23 @@ class CameraProcess:
         return np.frombuffer(self._buf, dtype=np.uint8).reshape(self.shape).copy()
 
     def close(self, timeout_s: float = 10.0) -> None:
-        """Stop the process (its frame in progress, if any, is dropped)."""
+        """Stop the process; a frame in progress is dropped. `returncode` is its exit code
+        afterwards (0: it returned by itself; negative: killed after `timeout_s`)."""
         if self._proc is None:
             return
         try:
-            if self._proc.poll() is None:
+            if self._proc.poll() is None and not self._pending:
                 self._conn.send(None)
         except OSError:
             pass
+        # A frame in progress may be blocked sending (its bytes fill the socket's buffer): closing
+        # this end makes that send fail, and the process returns.
+        self._conn.close()
         try:
-            self._proc.wait(timeout_s)
+            self.returncode = self._proc.wait(timeout_s)
         except subprocess.TimeoutExpired:
             self._proc.kill()
-            self._proc.wait(timeout_s)
-        self._conn.close()
+            self.returncode = self._proc.wait(timeout_s)
         self._proc = None
 
 

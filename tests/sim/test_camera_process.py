@@ -84,3 +84,13 @@ def test_the_camera_process_ends_when_the_sim_end_of_its_socket_closes():
     finally:
         if cam._proc.poll() is None:
             cam._proc.kill()
+
+
+def test_closing_with_a_frame_in_progress_lets_the_process_return_by_itself():
+    """A run can end between a capture and its delivery: the frame's bytes then fill the socket
+    and the process is blocked sending them. close() must not leave it to the kill."""
+    sim = SimRobot(_scenario(), SimConfig())
+    cam = sim._camera
+    sim.capture()
+    sim.close()
+    assert cam.returncode == 0
