@@ -20,13 +20,16 @@ frame in order); `result()` waits for that frame. One frame at a time.
 A process that dies, or fails to build its world, makes the next call raise `CameraProcessError`
 with its exit code or the traceback it sent. The process never outlives the sim: `close()` stops
 it, and when the sim's process ends in any way its end of the socket closes and the camera
-process returns (at its next read, or when it finds it cannot send a frame).
+process returns (at its next read, or when it finds it cannot send a frame). It runs in a
+session of its own and ignores SIGINT: a Ctrl-C in the terminal, or `hexapod up` stopping the
+sim's process group, reaches the sim alone, which then still has its camera while it stops.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -151,7 +154,7 @@ class CameraProcess:
         try:
             self._proc = subprocess.Popen([sys.executable, "-m", "services.sim.camera_process", "--fd",
                                            str(theirs.fileno())], pass_fds=(theirs.fileno(),), cwd=ROOT, env=env,
-                                          stdin=subprocess.DEVNULL)
+                                          stdin=subprocess.DEVNULL, start_new_session=True)
         finally:
             theirs.close()
         self._conn = Connection(ours.detach())
@@ -238,6 +241,7 @@ def main(argv: list[str] | None = None) -> int:
                                             "renders the frames of the positions it is sent on --fd.")
     p.add_argument("--fd", type=int, required=True, help="the socket to the sim (inherited)")
     args = p.parse_args(argv)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)      # the sim stops it (see the module docstring)
     _serve(Connection(args.fd))
     return 0
 

@@ -4,6 +4,9 @@ process that dies or cannot build its world is named in the error, not waited on
 
 from __future__ import annotations
 
+import os
+import signal
+
 import numpy as np
 import pytest
 
@@ -79,6 +82,11 @@ def test_the_camera_process_ends_when_the_sim_end_of_its_socket_closes():
     cam = _camera_process()
     try:
         cam.wait_ready()
+        # its own session: a signal to the sim's process group (Ctrl-C, `hexapod up` stopping
+        # it) does not take the camera away from a sim that is still stopping
+        assert os.getsid(cam._proc.pid) != os.getsid(0)
+        os.kill(cam._proc.pid, signal.SIGINT)       # a Ctrl-C that reached it anyway: ignored
+        assert cam._proc.poll() is None
         cam._conn.close()             # what the sim's process ending does to it
         assert cam._proc.wait(30.0) == 0
     finally:
