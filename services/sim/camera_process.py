@@ -28,7 +28,6 @@ sim's process group, reaches the sim alone, which then still has its camera whil
 from __future__ import annotations
 
 import argparse
-import os
 import signal
 import socket
 import subprocess
@@ -150,10 +149,9 @@ class CameraProcess:
 
     def __init__(self, scene: RenderScene, *, start_timeout_s: float = START_TIMEOUT_S):
         ours, theirs = socket.socketpair()
-        env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH", "")) if p))
         try:
             self._proc = subprocess.Popen([sys.executable, "-m", "services.sim.camera_process", "--fd",
-                                           str(theirs.fileno())], pass_fds=(theirs.fileno(),), cwd=ROOT, env=env,
+                                           str(theirs.fileno())], pass_fds=(theirs.fileno(),), cwd=ROOT,
                                           stdin=subprocess.DEVNULL, start_new_session=True)
         finally:
             theirs.close()
@@ -162,7 +160,6 @@ class CameraProcess:
         self._pending = False
         self._start_timeout_s = start_timeout_s
         self.render_time_s = 0.0          # spent rendering in the camera process
-        self.frames = 0
         self.shape: tuple[int, ...] | None = None
         self._buf = bytearray()
         self.returncode: int | None = None
@@ -211,7 +208,6 @@ class CameraProcess:
         _kind, seconds = self._receive("rendering a frame", timeout_s)
         self._conn.recv_bytes_into(self._buf)
         self.render_time_s += float(seconds)
-        self.frames += 1
         return np.frombuffer(self._buf, dtype=np.uint8).reshape(self.shape).copy()
 
     def close(self, timeout_s: float = 10.0) -> None:
