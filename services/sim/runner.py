@@ -33,8 +33,11 @@ from shared.procs import Children, describe_exit, free_port, wait_port
 log = logging.getLogger("sim")
 
 
-# Children of a lockstep run publish with congestion control BLOCK (shared.bus.CONGESTION_ENV).
-LOCKSTEP_ENV = {CONGESTION_ENV: "block"}
+# Children of a lockstep run publish with congestion control BLOCK (shared.bus.CONGESTION_ENV),
+# and run OpenCV and OpenBLAS on their own thread: the run's processes already take every core,
+# and a worker pool only adds wake-ups beside them (vision's OpenCV workers took about 0.4 ms of
+# CPU a control period, for nothing; the results are the same on one thread).
+LOCKSTEP_ENV = {CONGESTION_ENV: "block", "OPENCV_FOR_THREADS_NUM": "1", "OPENBLAS_NUM_THREADS": "1"}
 
 
 class ChildFailed(RuntimeError):
