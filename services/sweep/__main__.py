@@ -18,10 +18,11 @@ and, with --record-failed, runs/NAME.mcap (every key, `hexapod replay`; kept for
 it costs a recorder process per run); summary.json. Prints a table, or with --json the summary as one JSON line.
 Exit code 0 when the sweep ran, whatever its outcome; 2 for a bad input (file, field, why).
 
-With --ray ADDRESS (a head's host:port, or `auto`: the cluster this machine is a node of) each
-run is a Ray task that needs --ray-cpus CPUs (services/sweep/cluster.py): the same run on a
-node, its files sent back in the task's result into --out here, a task lost with its node run
-again (--ray-retries), the same summary. Ray is an extra: pip install '.[cluster]'.
+With --ray ADDRESS (a head's host:port, `ray://host:port` of its Ray Client server from any
+machine, or `auto`: the cluster this machine is a node of) each run is a Ray task that needs
+--ray-cpus CPUs (services/sweep/cluster.py): the same run on a node, its files sent back in
+the task's result into --out here, a task lost with its node run again (--ray-retries), the same
+summary. Ray is an extra: pip install '.[cluster]'.
 """
 
 from __future__ import annotations
@@ -57,8 +58,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="more options for every `hexapod sim` run, e.g. \"--controller pid\"")
     p.add_argument("--quiet", action="store_true", help="no progress line per finished run on stderr")
     p.add_argument("--ray", metavar="ADDRESS", default=None,
-                   help="run on a Ray cluster: its head's HOST:PORT, or auto (needs pip install '.[cluster]'; "
-                        "--jobs is then unused)")
+                   help="run on a Ray cluster: its head's HOST:PORT (from a node), ray://HOST:PORT (its Ray "
+                        "Client server, from any machine) or auto (needs pip install '.[cluster]'; --jobs is "
+                        "then unused)")
     p.add_argument("--ray-cpus", type=float, default=2.0,
                    help="CPUs one run asks of its Ray node (default 2: a run is about six processes)")
     p.add_argument("--ray-retries", type=int, default=3,

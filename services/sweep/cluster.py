@@ -1,4 +1,8 @@
-"""`hexapod sweep --ray ADDRESS|auto`: the same runs as Ray tasks on a cluster's nodes.
+"""`hexapod sweep --ray ADDRESS|ray://HOST:PORT|auto`: the same runs as Ray tasks on a cluster's nodes.
+
+The sweep joins the cluster as a driver on one of its nodes (ADDRESS: the head's HOST:PORT, or
+`auto`), or from any machine that reaches the head through Ray Client (`ray://HOST:PORT`, the
+head's `--ray-client-server-port`, 10001 by default): the tasks, and the runs, are the same.
 
 Each run is one task that asks for --ray-cpus CPUs (a run is about six processes) and runs
 `run_one`, the local mode's run, on whichever node Ray picks (spread over the nodes): the same
@@ -144,19 +148,27 @@ def import_ray():
     return ray
 
 
+CLIENT_SCHEME = "ray://"
+
+
 def probe(address: str, timeout_s: float = 5.0) -> None:
-    """A head must answer at HOST:PORT (Ray itself would retry for minutes); `auto` is Ray's."""
+    """A head must answer at HOST:PORT, or its Ray Client server at ray://HOST:PORT (Ray itself
+    would retry for minutes); `auto` is Ray's."""
     if address == "auto":
         return
-    host, sep, port = address.rpartition(":")
-    if not sep or not host or not port.isdigit():
-        raise ClusterError(f"--ray {address}: not HOST:PORT (the head's address, e.g. 127.0.0.1:6379) or auto")
+    client = address.startswith(CLIENT_SCHEME)
+    host, sep, port = address.removeprefix(CLIENT_SCHEME).rpartition(":")
+    if not sep or not host or "/" in host or not port.isdigit():
+        raise ClusterError(f"--ray {address}: not HOST:PORT (the head's address, e.g. 127.0.0.1:6379), "
+                           f"ray://HOST:PORT (its Ray Client server, e.g. ray://127.0.0.1:10001) or auto")
     try:
         with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
             pass
     except OSError as exc:
-        raise ClusterError(f"--ray {address}: no Ray head answers there ({exc.strerror or exc}); "
-                           f"start one with `ray start --head --port={port}`") from None
+        start = f"--ray-client-server-port={port}" if client else f"--port={port}"
+        what = "Ray Client server" if client else "Ray head"
+        raise ClusterError(f"--ray {address}: no {what} answers there ({exc.strerror or exc}); "
+                           f"start one with `ray start --head {start}`") from None
 
 
 def connect(address: str):
@@ -166,6 +178,8 @@ def connect(address: str):
     on_term = signal.getsignal(signal.SIGTERM)
     try:
         ray.init(address=address, logging_level=logging.WARNING, log_to_driver=False)
+    except ImportError as exc:                    # ray:// without Ray's client part (grpcio)
+        raise ClusterError(f"--ray {address}: Ray's client is not installed ({exc}): {INSTALL_HINT}") from None
     except (ConnectionError, RuntimeError, ValueError, TimeoutError) as exc:
         first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
         raise ClusterError(f"--ray {address}: cannot join the cluster: {first}") from None

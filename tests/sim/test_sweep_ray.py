@@ -19,6 +19,7 @@ import os
 import re
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -57,13 +58,15 @@ class LoopbackCluster:
         self.temp = Path(tempfile.mkdtemp(prefix="hxray"))   # short: Ray's socket paths must stay < 108 chars
         self.port = free_port("127.0.0.2")
         self.address = f"127.0.0.2:{self.port}"
+        self.client_port = free_port("127.0.0.2")
+        self.client_address = f"ray://127.0.0.2:{self.client_port}"     # the head's Ray Client server
         self.nodes: dict[str, subprocess.Popen] = {}
 
     def start(self, name: str, ip: str, cpus: int, head: bool = False) -> subprocess.Popen:
         common = [f"--node-ip-address={ip}", f"--num-cpus={cpus}", "--object-store-memory=200000000", "--block"]
         if head:
-            cmd = [RAY, "start", "--head", f"--port={self.port}", "--include-dashboard=false",
-                   "--disable-usage-stats", f"--temp-dir={self.temp}", *common]
+            cmd = [RAY, "start", "--head", f"--port={self.port}", f"--ray-client-server-port={self.client_port}",
+                   "--include-dashboard=false", "--disable-usage-stats", f"--temp-dir={self.temp}", *common]
         else:
             cmd = [RAY, "start", f"--address={self.address}", *common]
         log = open(self.temp / f"{name}.out", "w")
@@ -72,7 +75,20 @@ class LoopbackCluster:
         log.close()
         self.nodes[name] = proc
         self.wait_nodes(sum(1 for p in self.nodes.values() if p.poll() is None), proc)
+        if head:
+            self.wait_client_server(proc)
         return proc
+
+    def wait_client_server(self, proc: subprocess.Popen, timeout_s: float = 60.0) -> None:
+        """Until the head's Ray Client server takes connections (it starts after the node is up)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline and proc.poll() is None:
+            try:
+                socket.create_connection(("127.0.0.2", self.client_port), timeout=1.0).close()
+                return
+            except OSError:
+                time.sleep(0.3)
+        raise AssertionError(f"the head's Ray Client server never answered on port {self.client_port}")
 
     def active_nodes(self) -> int:
         """Nodes the cluster counts as active now (`ray status`: the GCS's view, not processes)."""
@@ -219,14 +235,26 @@ def test_a_task_ray_gave_up_on_is_an_error_with_its_files(tmp_path):
 
 
 @needs_ray
-def test_an_address_where_no_head_answers_is_one_line(tmp_path):
+@pytest.mark.parametrize("scheme, what, start", [("", "Ray head", "--port="),
+                                                 ("ray://", "Ray Client server", "--ray-client-server-port=")])
+def test_an_address_where_no_head_answers_is_one_line(tmp_path, scheme, what, start):
     write_courses(4, 1, tmp_path / "c", TINY)
     port = free_port("127.0.0.2")
     r = subprocess.run([sys.executable, "-m", "services.cli", "sweep", str(tmp_path / "c"), "--ray",
-                        f"127.0.0.2:{port}", "--out", str(tmp_path / "o")], cwd=ROOT, capture_output=True,
+                        f"{scheme}127.0.0.2:{port}", "--out", str(tmp_path / "o")], cwd=ROOT, capture_output=True,
                        text=True, timeout=120)
-    assert r.returncode == 2 and "no Ray head answers" in r.stderr and f"127.0.0.2:{port}" in r.stderr, r.stderr
+    assert r.returncode == 2 and f"no {what} answers" in r.stderr and f"{scheme}127.0.0.2:{port}" in r.stderr, r.stderr
+    assert f"ray start --head {start}{port}" in r.stderr
     assert r.stderr.strip().count("\n") == 0 and "Traceback" not in r.stderr
+
+
+@needs_ray
+@pytest.mark.parametrize("address", ["ray://127.0.0.2", "ray://:10001", "127.0.0.2:port", "ray:/127.0.0.2:1"])
+def test_an_address_that_is_no_address_is_one_line(tmp_path, address):
+    from services.sweep.cluster import ClusterError, probe
+
+    with pytest.raises(ClusterError, match=r"not HOST:PORT .*ray://HOST:PORT .* or auto"):
+        probe(address)
 
 
 @needs_ray
@@ -290,6 +318,27 @@ def test_a_sweep_on_a_two_node_loopback_cluster(tmp_path, cluster):
     while time.monotonic() < deadline and _pids(robot):
         time.sleep(0.3)
     assert _pids(robot) == []
+
+
+@needs_ray
+def test_a_sweep_through_ray_client_from_a_machine_off_the_cluster(tmp_path, cluster):
+    """--ray ray://HOST:PORT: the sweep is no node of the cluster (Ray Client, through the head's
+    client server), and its runs and their files are those of a driver on a node."""
+    pytest.importorskip("pydrake")
+    cluster.start("head", "127.0.0.2", 1, head=True)
+    write_courses(4, 1, tmp_path / "c", TINY)
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "services.cli", "sweep", str(tmp_path / "c"), "--ray",
+                        cluster.client_address, "--ray-cpus", "1", "--out", str(out), "--json"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=400, env=ENV)
+    assert r.returncode == 0, r.stderr[-3000:]
+    s = json.loads(r.stdout.strip().splitlines()[-1])
+    assert (s["runs"], s["succeeded"], s["errors"]) == (1, 1, 0), s
+    assert s["cluster"]["mode"] == "ray" and s["cluster"]["address"] == cluster.client_address
+    (run,) = s["run_list"]
+    assert run["ran_on"] in s["cluster"]["nodes"] and len(s["cluster"]["nodes"]) == 1
+    assert sorted(p.name for p in (out / "runs").iterdir()) == ["course_0000.json", "course_0000.log"]
+    assert json.loads((out / "runs" / "course_0000.json").read_text())["file"] == run["file"]
 
 
 @needs_ray
