@@ -25,7 +25,7 @@ import time
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -61,11 +61,20 @@ except (OSError, AttributeError):
 _SIGTERM = int(signal.SIGTERM)
 
 
-def die_with_parent() -> None:
-    """preexec_fn: SIGTERM this child when its parent dies (Linux; strictly, when the thread that
-    started it ends, so start it from a thread that waits for it); a no-op elsewhere."""
-    if _PRCTL is not None:
-        _PRCTL(_PR_SET_PDEATHSIG, _SIGTERM, 0, 0, 0)
+def die_with_parent() -> Callable[[], None]:
+    """A preexec_fn (make it just before the Popen it is for): SIGTERM this child when its
+    parent dies (Linux; strictly, when the thread that started it ends, so start it from a
+    thread that waits for it); a no-op elsewhere. A parent that died between the fork and the
+    hook would never send the signal: the child then ends there, before its program starts
+    (its parent's pid is taken when the hook is made, so a reaper that adopted it is no parent)."""
+    parent = os.getpid()
+
+    def hook() -> None:
+        if _PRCTL is not None:
+            _PRCTL(_PR_SET_PDEATHSIG, _SIGTERM, 0, 0, 0)
+            if os.getppid() != parent:
+                os._exit(1)
+    return hook
 
 
 @dataclass
@@ -119,7 +128,7 @@ class Children:
         else:
             out, err = stdout, None
         proc = subprocess.Popen(argv, cwd=cwd or ROOT, env=full_env, stdout=out, stderr=err,
-                                stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=die_with_parent)
+                                stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=die_with_parent())
         child = Child(name, list(argv), proc, log_path)
         if piped:
             child.reader = threading.Thread(target=_relay, args=(child, prefix_to), daemon=True,

@@ -145,7 +145,7 @@ def run_one(job: Job, settings: RunSettings, runs: Path, token: str, live: Live)
             log.flush()
             # its own session (the group is stopped whole); SIGTERMed should this process die unawares
             proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log, text=True, start_new_session=True,
-                                    preexec_fn=die_with_parent)
+                                    preexec_fn=die_with_parent())
             live.add(proc)
             try:
                 stdout = _wait(proc, time.monotonic() + limit_s)

@@ -1,0 +1,71 @@
+"""shared.procs.die_with_parent: a child started with it ends when its parent does, including a
+parent that died before the child could ask for the signal."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import ROOT
+
+linux_only = pytest.mark.skipif(not sys.platform.startswith("linux"),
+                                reason="PR_SET_PDEATHSIG is Linux's; elsewhere the hook does nothing")
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return False
+    return state != "Z"
+
+
+@linux_only
+def test_a_child_gets_sigterm_when_its_parent_is_killed():
+    parent = subprocess.Popen([sys.executable, "-c", textwrap.dedent("""
+        import subprocess, sys, time
+        from shared.procs import die_with_parent
+        child = subprocess.Popen(["sleep", "60"], preexec_fn=die_with_parent())
+        print(child.pid, flush=True)
+        time.sleep(60)
+        """)], cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    try:
+        child = int(parent.stdout.readline())
+        assert _alive(child)
+        parent.kill()
+        parent.wait(timeout=10)
+        deadline = time.monotonic() + 10.0
+        while _alive(child) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not _alive(child), "the child outlived its killed parent"
+    finally:
+        parent.kill()
+        parent.stdout.close()
+
+
+@linux_only
+def test_a_child_whose_parent_is_not_the_one_that_made_the_hook_ends_before_its_program():
+    """The hook is made in one process and runs in the child of another: as if the parent had
+    died between the fork and the hook (the child's parent is then a reaper). The child ends
+    there, exit code 1, instead of starting its program with no parent-death signal; a hook made
+    by the child's real parent lets the program run."""
+    r = subprocess.run([sys.executable, "-c", textwrap.dedent("""
+        import os, subprocess
+        from shared.procs import die_with_parent
+        made_here = die_with_parent()
+        codes = []
+        for own in (False, True):
+            pid = os.fork()
+            if pid == 0:
+                hook = die_with_parent() if own else made_here
+                os._exit(subprocess.Popen(["sleep", "0" if own else "30"], preexec_fn=hook).wait())
+            codes.append(os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1]))
+        print(*codes)
+        """)], cwd=ROOT, capture_output=True, text=True, timeout=20)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["1", "0"]
