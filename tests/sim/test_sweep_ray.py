@@ -166,9 +166,25 @@ def _ancestors(pid: int) -> list[int]:
     return chain
 
 
+def _orphan_routers(since_boot_s: float) -> list[str]:
+    """`services.router` processes started after `since_boot_s` (CLOCK_BOOTTIME) whose parent is
+    gone (adopted by init): a run's router that outlived its run (it has no --robot-id)."""
+    hz = os.sysconf("SC_CLK_TCK")
+    found = []
+    for pid in _pids("-m services.router"):
+        try:
+            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == 1 and int(fields[19]) / hz >= since_boot_s:
+            found.append(f"{pid} {Path(f'/proc/{pid}/cmdline').read_bytes()[:120]!r}")
+    return found
+
+
 @pytest.fixture
 def cluster():
     c = LoopbackCluster()
+    t0 = time.clock_gettime(time.CLOCK_BOOTTIME) - 1.0
     try:
         yield c
     finally:
@@ -176,6 +192,10 @@ def cluster():
         left = c.holders()
         shutil.rmtree(c.temp, ignore_errors=True)
         assert not left, f"processes of the test's Ray cluster left running: {left}"
+        deadline = time.monotonic() + 15.0              # a run's router stops a moment after its sim
+        while _orphan_routers(t0) and time.monotonic() < deadline:
+            time.sleep(0.3)
+        assert not _orphan_routers(t0), f"a run's router outlived its run: {_orphan_routers(t0)}"
 
 
 def _pids(pattern: str) -> list[int]:
