@@ -172,12 +172,15 @@ def _orphan_routers(since_boot_s: float) -> list[str]:
     hz = os.sysconf("SC_CLK_TCK")
     found = []
     for pid in _pids("-m services.router"):
+        if _ppid(pid) != 1:
+            continue
         try:
-            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+            started = int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[19]) / hz
+            cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()[:120]
         except OSError:
             continue
-        if int(fields[1]) == 1 and int(fields[19]) / hz >= since_boot_s:
-            found.append(f"{pid} {Path(f'/proc/{pid}/cmdline').read_bytes()[:120]!r}")
+        if started >= since_boot_s:
+            found.append(f"{pid} {cmdline!r}")
     return found
 
 
@@ -193,9 +196,9 @@ def cluster():
         shutil.rmtree(c.temp, ignore_errors=True)
         assert not left, f"processes of the test's Ray cluster left running: {left}"
         deadline = time.monotonic() + 15.0              # a run's router stops a moment after its sim
-        while _orphan_routers(t0) and time.monotonic() < deadline:
+        while (routers := _orphan_routers(t0)) and time.monotonic() < deadline:
             time.sleep(0.3)
-        assert not _orphan_routers(t0), f"a run's router outlived its run: {_orphan_routers(t0)}"
+        assert not routers, f"a run's router outlived its run: {routers}"
 
 
 def _pids(pattern: str) -> list[int]:
