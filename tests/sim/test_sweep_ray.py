@@ -48,7 +48,11 @@ TINY = ["distance_m=[0.6,0.7]", "box_count=[1,1]", "start_clear_m=0.25", "goal_c
 RAY = str(Path(sys.executable).parent / "ray")
 ENV = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0",
        # the GCS declares a silent node dead after 3 missed 1 s health checks (Ray's default: 5 of 3 s)
-       "RAY_health_check_period_ms": "1000", "RAY_health_check_failure_threshold": "3"}
+       "RAY_health_check_period_ms": "1000", "RAY_health_check_failure_threshold": "3",
+       # the head's Ray Client server starts a server per client and gives it 30 s to answer
+       # (Ray's default); a busy 2-core machine once failed that start ("Initialization failure
+       # from server")
+       "RAY_CLIENT_SERVER_CHECK_CHANNEL_TIMEOUT_S": "120"}
 
 
 class LoopbackCluster:
