@@ -11,7 +11,10 @@
   `frame_to_cmd_ms_p99` is the part before it (vision + planner), `gait_tick_wait_ms_p99` that wait.
 - `sim_realtime_factor`: the closed loop of `hexapod sim --scenario ... --json` (camera at 10 Hz,
   every service a process, lockstep) on the paper's scenario for 20 s of simulated time (10 s
-  with --quick): simulated seconds per wall second of the loop.
+  with --quick): simulated seconds per wall second of the loop. The sim camera draws its frames
+  with drake_model.vtk_camera (deploy/sim.toml's `camera_renderer`); the same run with
+  `camera_renderer = "drake"` (Drake's RenderEngineVtk, FXAA included) follows it as the
+  baseline, `sim_realtime_factor_drake_renderer`.
 """
 
 from __future__ import annotations
@@ -162,7 +165,7 @@ def frame_to_serial(seconds: float) -> dict[str, float]:
         kids.stop(grace_s=3.0)
 
 
-def sim_realtime_factor(sim_seconds: float) -> float:
+def sim_realtime_factor(sim_seconds: float, overrides: tuple[str, ...] = ()) -> float:
     from services.sim.config import load_sim_config
     from services.sim.runner import RunOptions, run_closed_loop
 
@@ -171,14 +174,16 @@ def sim_realtime_factor(sim_seconds: float) -> float:
     with tempfile.TemporaryDirectory(prefix="loop-bench-") as d:
         path = Path(d) / "bench.toml"
         path.write_text(text)
-        result = run_closed_loop(RunOptions(scenario_path=path, sim_config=load_sim_config(None, []),
+        result = run_closed_loop(RunOptions(scenario_path=path, sim_config=load_sim_config(None, list(overrides)),
                                             progress_every_s=0.0), progress=lambda _m: None)
     return float(result["realtime_factor"])
 
 
 def figures(quick: bool) -> dict[str, float]:
     out = frame_to_serial(4.0 if quick else 8.0)
-    out["sim_realtime_factor"] = round(sim_realtime_factor(10.0 if quick else 20.0), 3)
+    seconds = 10.0 if quick else 20.0
+    out["sim_realtime_factor"] = round(sim_realtime_factor(seconds), 3)
+    out["sim_realtime_factor_drake_renderer"] = round(sim_realtime_factor(seconds, ("camera_renderer=drake",)), 3)
     return out
 
 

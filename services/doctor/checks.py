@@ -670,7 +670,7 @@ def check_clock(s: Setup, robot_offset_s: float | None = None) -> Result:
 
 # ------------------------------------------------------------------ versions
 
-OPTIONAL_USES = {"drake": "sim", "opencv-python-headless": "camera, vision", "rerun-sdk": "dashboard",
+OPTIONAL_USES = {"drake": "sim", "vtk": "sim camera", "opencv-python-headless": "camera, vision", "rerun-sdk": "dashboard",
                  "cryptography": "certs", "mcap": "record, replay", "evdev": "gamepad"}
 
 

@@ -11,7 +11,9 @@ main module is not imported again), talking over a socket pair (multiprocessing'
 the scene and each q pickled, each frame's bytes read into one buffer). It builds its world
 while the caller goes on (`wait_ready()` waits for it): the same `drake_model.world.build_world`
 of the same scenario, robot and camera file as the physics world (`RenderScene`), with the
-camera (`drake_model.camera.add_camera`). It keeps no dynamics of its
+camera: `drake_model.vtk_camera.VtkCamera` (VTK without RenderEngineVtk's FXAA pass, the
+default) or, with `renderer = "drake"`, `drake_model.camera.add_camera` (an RgbdSensor and
+RenderEngineVtk). It keeps no dynamics of its
 own: `submit(q)` sends the physics plant's positions (the whole plant's q, the same layout in
 both worlds), the process sets them, renders and applies the scenario's camera exposure and
 noise (`camera_effects`, its generator seeded with the scenario's variation seed, one draw per
@@ -67,6 +69,7 @@ class RenderScene:
     time_step_s: float
     contact_approximation: str
     mu_foot_floor: float | None = None
+    renderer: str = "vtk"              # SimConfig.camera_renderer: "vtk" (drake_model.vtk_camera) or "drake"
 
 
 def camera_effects(img: np.ndarray, exposure: float, noise_sigma: float, rng: np.random.Generator) -> np.ndarray:
@@ -91,11 +94,15 @@ class _Renderer:
         world = build_world(builder, scene.scenario, scene.robot, time_step=scene.time_step_s,
                             contact_approximation=scene.contact_approximation, camera=scene.camera_file,
                             mu_foot_floor=scene.mu_foot_floor)
-        self.sensor = add_camera(builder, world, scene.camera_file)
+        self.sensor = add_camera(builder, world, scene.camera_file) if scene.renderer == "drake" else None
         self.diagram = builder.Build()
         self.plant = world.plant
         self.ctx = self.diagram.CreateDefaultContext()
         self.pctx = self.plant.GetMyMutableContextFromRoot(self.ctx)
+        self.vtk_camera = None
+        if self.sensor is None:
+            from drake_model.vtk_camera import VtkCamera
+            self.vtk_camera = VtkCamera(world, self.ctx, scene.camera_file)
         var = scene.scenario.variation
         self.exposure, self.noise_sigma = var.camera_exposure, var.camera_noise_sigma
         self.rng = np.random.default_rng(var.seed)
@@ -105,7 +112,10 @@ class _Renderer:
         from drake_model.camera import color_image
 
         self.plant.SetPositions(self.pctx, q)
-        img = color_image(self.sensor, self.ctx, bgr=True)
+        if self.vtk_camera is not None:
+            img = self.vtk_camera.render(bgr=True)
+        else:
+            img = color_image(self.sensor, self.ctx, bgr=True)
         if effects and (self.exposure != 1.0 or self.noise_sigma > 0.0):
             img = camera_effects(img, self.exposure, self.noise_sigma, self.rng)
         return np.ascontiguousarray(img)

@@ -17,6 +17,7 @@ from shared.config import FieldError, apply_overrides, load_toml_dataclass
 DEFAULT_CONFIG = DEPLOY_DIR / "sim.toml"
 
 CONTROLLERS = ("pd", "pid", "fuzzy_pid")
+CAMERA_RENDERERS = ("vtk", "drake")
 
 
 @dataclass(frozen=True)
@@ -93,6 +94,10 @@ class SimConfig:
     camera_rate_hz: float = 10.0
     camera_latency_s: float = 0.04             # capture (the state at t) -> delivery; lockstep runs (see lockstep.py)
     camera_encoding: Literal["bgr8", "jpeg"] = "bgr8"
+    # who draws the frame: "vtk", drake_model.vtk_camera (RenderEngineVtk's passes without its
+    # FXAA pass, the frame differing only along edges, a third of the CPU), or "drake",
+    # RenderEngineVtk itself through an RgbdSensor (drake_model.camera)
+    camera_renderer: Literal["vtk", "drake"] = "vtk"
     jpeg_quality: int = 90
     truth_rate_hz: float = 50.0
     time_step_s: float = 0.004                 # plant step (discrete contact solver); hexapod sim-compare checked 4 ms against 2 ms
@@ -125,6 +130,8 @@ class SimConfig:
             raise FieldError("camera_latency_s", "must be shorter than the camera's frame period")
         if not 0.0 < self.truth_rate_hz <= 1.0 / self.control_period_s + 1e-9:
             raise FieldError("truth_rate_hz", "must be in (0, 1 / control_period_s]")
+        if self.camera_renderer not in CAMERA_RENDERERS:
+            raise FieldError("camera_renderer", f"must be one of {list(CAMERA_RENDERERS)}")
         if not 1 <= self.jpeg_quality <= 100:
             raise FieldError("jpeg_quality", "must be 1..100")
         if not 0.0 < self.fall_tilt_rad < math.pi / 2:

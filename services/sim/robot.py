@@ -136,7 +136,8 @@ class SimRobot:
             self._camera = CameraProcess(RenderScene(scenario=scenario, robot=robot, camera_file=camera_file,
                                                      time_step_s=cfg.time_step_s,
                                                      contact_approximation=cfg.contact_approximation,
-                                                     mu_foot_floor=mu_foot_floor))
+                                                     mu_foot_floor=mu_foot_floor,
+                                                     renderer=cfg.camera_renderer))
         self._capturing = False
         try:
             self._build(scenario, cfg, camera_file, robot, mu_foot_floor)

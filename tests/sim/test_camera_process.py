@@ -31,13 +31,15 @@ def _camera_process(contact_approximation: str = "lagged") -> CameraProcess:
                                      time_step_s=0.004, contact_approximation=contact_approximation))
 
 
-def test_frames_are_those_of_a_renderer_in_this_process_noise_included():
+@pytest.mark.parametrize("renderer", ["vtk", "drake"])
+def test_frames_are_those_of_a_renderer_in_this_process_noise_included(renderer):
     scn = _scenario(camera_exposure=0.8, camera_noise_sigma=4.0, seed=7)
-    sim = SimRobot(scn, SimConfig())
+    sim = SimRobot(scn, SimConfig(camera_renderer=renderer))
     try:
         here = _Renderer(RenderScene(scenario=scn, robot=sim.robot, camera_file=sim.camera_file,
                                      time_step_s=sim.cfg.time_step_s,
-                                     contact_approximation=sim.cfg.contact_approximation))
+                                     contact_approximation=sim.cfg.contact_approximation, renderer=renderer))
+        assert (here.vtk_camera is not None) == (renderer == "vtk")
         frames, expected = [], []
         for _frame in range(2):
             sim.set_targets(sim.q_target, np.zeros(18))

@@ -1,0 +1,97 @@
+"""drake_model.vtk_camera: the sim camera's frame drawn by VTK without RenderEngineVtk's FXAA pass.
+
+RenderEngineVtk (through an RgbdSensor, drake_model.camera) is the reference: on the shipped
+scenarios' three lightings (the sun overhead on a plain floor, a lamp on tiles, a low sun
+casting shadows on wood) the frame is the same but along edges, and the vision pipeline
+finds the same obstacle in both.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pydrake", reason="Drake is part of the laptop install (extra 'full')")
+pytest.importorskip("vtk", reason="VTK is part of the laptop install (extra 'full')")
+
+import cv2  # noqa: E402
+from pydrake.systems.framework import DiagramBuilder  # noqa: E402
+
+from drake_model.camera import FAR_M, NEAR_M, add_camera, color_image  # noqa: E402
+from drake_model.vtk_camera import VtkCamera, projection_matrix  # noqa: E402
+from drake_model.world import build_world, set_robot_pose  # noqa: E402
+from services.vision.node import VisionConfig, load_setup  # noqa: E402
+from services.vision.pipeline import Pipeline  # noqa: E402
+from shared.bus import DEPLOY_DIR  # noqa: E402
+from shared.camera import CameraModel, default_camera  # noqa: E402
+from shared.scenario import load_scenario  # noqa: E402
+from shared.service import load_config  # noqa: E402
+
+SCENARIOS = DEPLOY_DIR.parent / "drake_model" / "scenarios"
+
+
+@pytest.fixture(scope="module", params=["paper_one_box", "tiles_lamp", "wood_low_sun"])
+def frames(request):
+    """Both renderers' frames of one scenario: the robot at its start, and 5 cm on, turned 0.1 rad."""
+    scn = load_scenario(SCENARIOS / f"{request.param}.toml")
+    builder = DiagramBuilder()
+    world = build_world(builder, scn)
+    sensor = add_camera(builder, world)
+    diagram = builder.Build()
+    ctx = diagram.CreateDefaultContext()
+    pctx = world.plant.GetMyMutableContextFromRoot(ctx)
+    vtk_camera = VtkCamera(world, ctx)
+    (sx, sy), yaw = scn.start_xy, scn.start_yaw
+    out = []
+    for dx, dyaw in ((0.0, 0.0), (0.05, 0.1)):
+        set_robot_pose(world.plant, pctx, (sx + dx * math.cos(yaw), sy + dx * math.sin(yaw), yaw + dyaw),
+                       instance=world.robot)
+        out.append((color_image(sensor, ctx, bgr=True), vtk_camera.render(bgr=True)))
+    return request.param, out
+
+
+def test_the_frame_is_render_engine_vtks_but_along_edges(frames):
+    """FXAA changes only pixels on an edge of the image: everywhere else the two agree."""
+    name, pairs = frames
+    for ref, ours in pairs:
+        assert ours.shape == ref.shape and ours.dtype == np.uint8
+        d = np.abs(ref.astype(np.int16) - ours.astype(np.int16)).max(axis=2)
+        assert d.mean() < 1.0, name
+        off = d > 8
+        assert off.mean() < 0.02, name                      # a few thousand pixels of 307,200 at most
+        gray = cv2.cvtColor(ref, cv2.COLOR_BGR2GRAY)
+        band = cv2.dilate(cv2.Canny(gray, 8, 24), np.ones((5, 5), np.uint8)) > 0
+        assert (off & ~band).sum() <= 0.02 * off.sum() + 5, name   # the differences lie along edges
+
+
+def test_vision_finds_the_same_obstacle_in_both_frames(frames):
+    name, pairs = frames
+    cfg = load_config(VisionConfig, str(DEPLOY_DIR / "vision.toml"), [])
+    camera, cal = load_setup(cfg, str(DEPLOY_DIR / "vision.toml"))
+    pipe = Pipeline(camera, cfg.pipeline, cal)
+    for ref, ours in pairs:
+        a, b = pipe.process(ref), pipe.process(ours)
+        assert a.obstacle and b.obstacle, name
+        assert b.blob.distance_m == pytest.approx(a.blob.distance_m, rel=0.01), name
+        assert b.blob.bearing_rad == pytest.approx(a.blob.bearing_rad, abs=0.005), name
+        assert b.blob.area_px == pytest.approx(a.blob.area_px, rel=0.03), name
+
+
+@pytest.mark.parametrize("size", [(640, 480), (320, 240), (480, 640)])
+def test_projection_matrix_is_the_pinhole_model(size):
+    """A point (x, y, z) of the camera frame (x right, y down, z forward) lands at window
+    coordinates (cx + f x / z, cy + f y / z) from the top left; the clipping planes at depth -1, +1."""
+    w, h = size
+    m = CameraModel(default_camera())
+    f, cx, cy = m.f * w / m.width, (w - 1) / 2, (h - 1) / 2
+    T = projection_matrix(w, h, f, f, cx, cy, NEAR_M, FAR_M)
+    for x, y, z in [(0.0, 0.0, 1.0), (0.3, -0.2, 2.0), (-0.5, 0.4, 0.7), (0.0, 0.0, NEAR_M), (0.0, 0.0, FAR_M)]:
+        clip = T @ np.array([x, -y, -z, 1.0])                   # VTK's eye frame: y up, looking along -z
+        ndc = clip[:3] / clip[3]
+        u, v_up = (ndc[0] + 1.0) * w / 2, (ndc[1] + 1.0) * h / 2
+        assert u == pytest.approx(cx + f * x / z)
+        assert h - v_up == pytest.approx(cy + f * y / z)
+        if z in (NEAR_M, FAR_M):
+            assert ndc[2] == pytest.approx(-1.0 if z == NEAR_M else 1.0)
