@@ -1,11 +1,12 @@
-"""The sim camera's colour frame drawn by VTK directly: RenderEngineVtk's pipeline without its
-anti-aliasing pass.
+"""The sim camera's colour frame drawn by VTK directly: RenderEngineVtk's pipeline, with its
+anti-aliasing pass done on the CPU.
 
-Drake's RenderEngineVtk (pydrake 1.51) ends every colour render with an FXAA pass, and has no
-setting to leave it out. On a CPU renderer (Mesa's llvmpipe) that pass is most of the frame:
-here a 640 x 480 frame took 21-25 ms with it and about 8 ms of CPU without it. `VtkCamera` draws
-the same scene with the `vtk` package (the library RenderEngineVtk is built on) and the same
-render passes, lights, materials and projection, and no FXAA:
+Drake's RenderEngineVtk (pydrake 1.51) ends every colour render with VTK's FXAA pass, and has
+no setting to change it. On a CPU renderer (Mesa's llvmpipe) that pass costs more than drawing
+the frame: it runs its whole shader for every pixel. `VtkCamera` draws the same scene with the
+`vtk` package (the library RenderEngineVtk is built on), with the same render passes, lights,
+materials and projection, and then applies FXAA with drake_model.fxaa, which only searches the
+pixels along edges:
 
 - the scene: every geometry of the world's SceneGraph with the perception role, as
   RenderEngineVtk makes it: boxes, cylinders (50 facets, capped) and spheres (50 x 50) with
@@ -17,23 +18,28 @@ render passes, lights, materials and projection, and no FXAA:
   VTK's camera frame, a "world" light a scene light), and no others;
 - the passes: lights, opaque, translucent, inside a camera pass; with `cast_shadows`, the
   same inside VTK's shadow-map pass (baker resolution `shadow_map_size`, exponential constant
-  80), rendered through a square window with the image in its corner as RenderEngineVtk does
-  (VTK's shadows are wrong in a window that is not square);
+  80), drawn in a square window with the image in its corner as RenderEngineVtk does (VTK's
+  shadows are wrong in a window that is not square);
 - the camera: the pinhole model's intrinsics as Drake's projection matrix
   (RenderCameraCore::CalcProjectionMatrix), the clipping range of drake_model.camera, posed at
-  X_WC = X_WB X_BC of the camera file (x right, y down, z forward).
+  X_WC = X_WB X_BC of the camera file (x right, y down, z forward);
+- anti-aliasing (`fxaa`): "cpu" (drake_model.fxaa on the window's pixels, the default), "vtk"
+  (VTK's own FXAA pass: RenderEngineVtk's frame to the bit, and as slow) or "off".
 
-The frame differs from RenderEngineVtk's only along edges, where FXAA blends a pixel with its
-neighbours (tests/sim/test_vtk_camera.py measures it). `drake_model.camera` (RgbdSensor and
-RenderEngineVtk) stays the reference: `hexapod sim --set camera_renderer=drake` renders with it.
+tests/sim/test_vtk_camera.py compares the frames with RenderEngineVtk's (an RgbdSensor,
+drake_model.camera): with "vtk" they are the same to the bit, with "cpu" the same within a grey
+level or two but for a few pixels. `hexapod sim --set camera_renderer=drake` renders with
+RenderEngineVtk itself.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from drake_model.fxaa import fxaa as cpu_fxaa
 from shared.camera import CameraFile, CameraModel, camera_pose_in_body, default_camera
 
+FXAA_MODES = ("cpu", "vtk", "off")     # drake_model.fxaa after the frame; VTK's FXAA pass; none
 CYLINDER_FACETS = 50          # RenderEngineVtk's vtkCylinderSource resolution
 SPHERE_FACETS = 50            # ... and vtkTexturedSphereSource's theta and phi resolution
 SHADOW_EXPONENTIAL_CONSTANT = 80.0
@@ -101,7 +107,8 @@ class VtkCamera:
     BGR with `bgr=True`.
     """
 
-    def __init__(self, world, diagram_context, camera: CameraFile | None = None, *, params=None):
+    def __init__(self, world, diagram_context, camera: CameraFile | None = None, *, params=None,
+                 fxaa: str = "cpu"):
         try:
             import vtk
         except ImportError as exc:
@@ -162,13 +169,16 @@ class VtkCamera:
             seq = outer
         camera_pass = vtk.vtkCameraPass()
         camera_pass.SetDelegatePass(seq)
-        ren.SetPass(camera_pass)
+        self._camera_pass = camera_pass
+        self._fxaa_pass = vtk.vtkOpenGLFXAAPass()      # VTK's own (RenderEngineVtk's), for fxaa = "vtk"
+        self._fxaa_pass.SetDelegatePass(camera_pass)
 
         cam = ren.GetActiveCamera()
         cam.UseExplicitProjectionTransformMatrixOn()
         cam.SetExplicitProjectionTransformMatrix(_vtk_matrix(self.projection))
         self.camera = cam
         self.renderer = ren
+        self.set_fxaa(fxaa)
 
         win = vtk.vtkEGLRenderWindow() if hasattr(vtk, "vtkEGLRenderWindow") else vtk.vtkRenderWindow()
         win.SetMultiSamples(0)
@@ -196,6 +206,13 @@ class VtkCamera:
             ren.AddActor(actor)
             if inspector.GetFrameId(gid) != world_frame:
                 self.moving.append((gid, actor))
+
+    def set_fxaa(self, mode: str) -> None:
+        """The anti-aliasing of the frames from now on: "cpu", "vtk" or "off" (module docstring)."""
+        if mode not in FXAA_MODES:
+            raise ValueError(f"VtkCamera: fxaa must be one of {list(FXAA_MODES)}, not {mode!r}")
+        self.fxaa = mode
+        self.renderer.SetPass(self._fxaa_pass if mode == "vtk" else self._camera_pass)
 
     def _actor(self, shape, props):
         """The colour actor of one shape, as RenderEngineVtk makes it (None: a shape it ignores)."""
@@ -282,5 +299,7 @@ class VtkCamera:
         self.grab.Modified()
         self.grab.Update()
         rgba = vtk_to_numpy(self.grab.GetOutput().GetPointData().GetScalars()).reshape(self.win_h, self.win_w, 4)
-        rgba = rgba[self.height - 1::-1, :self.width]           # OpenGL's rows run bottom-up
-        return cv2.cvtColor(rgba, cv2.COLOR_RGBA2BGR if bgr else cv2.COLOR_RGBA2RGB)
+        rgb = cv2.cvtColor(rgba, cv2.COLOR_RGBA2BGR if bgr else cv2.COLOR_RGBA2RGB)
+        if self.fxaa == "cpu":
+            rgb = cpu_fxaa(rgb, bgr=bgr)        # on the whole window, as the pass would be
+        return np.ascontiguousarray(rgb[self.height - 1::-1, :self.width])    # OpenGL's rows run bottom-up

@@ -13,7 +13,7 @@
   every service a process, lockstep) on the paper's scenario for 20 s of simulated time (10 s
   with --quick): simulated seconds per wall second of the loop. The sim camera draws its frames
   with drake_model.vtk_camera (deploy/sim.toml's `camera_renderer`); the same run with
-  `camera_renderer = "drake"` (Drake's RenderEngineVtk, FXAA included) follows it as the
+  `camera_renderer = "drake"` (Drake's RenderEngineVtk, its FXAA pass on llvmpipe) follows it as the
   baseline, `sim_realtime_factor_drake_renderer`.
 """
 

@@ -11,8 +11,8 @@ main module is not imported again), talking over a socket pair (multiprocessing'
 the scene and each q pickled, each frame's bytes read into one buffer). It builds its world
 while the caller goes on (`wait_ready()` waits for it): the same `drake_model.world.build_world`
 of the same scenario, robot and camera file as the physics world (`RenderScene`), with the
-camera: `drake_model.vtk_camera.VtkCamera` (VTK without RenderEngineVtk's FXAA pass, the
-default) or, with `renderer = "drake"`, `drake_model.camera.add_camera` (an RgbdSensor and
+camera: `drake_model.vtk_camera.VtkCamera` (RenderEngineVtk's pipeline drawn by VTK, its FXAA
+pass on the CPU; the default) or, with `renderer = "drake"`, `drake_model.camera.add_camera` (an RgbdSensor and
 RenderEngineVtk). It keeps no dynamics of its
 own: `submit(q)` sends the physics plant's positions (the whole plant's q, the same layout in
 both worlds), the process sets them, renders and applies the scenario's camera exposure and

@@ -94,9 +94,9 @@ class SimConfig:
     camera_rate_hz: float = 10.0
     camera_latency_s: float = 0.04             # capture (the state at t) -> delivery; lockstep runs (see lockstep.py)
     camera_encoding: Literal["bgr8", "jpeg"] = "bgr8"
-    # who draws the frame: "vtk", drake_model.vtk_camera (RenderEngineVtk's passes without its
-    # FXAA pass, the frame differing only along edges, a third of the CPU), or "drake",
-    # RenderEngineVtk itself through an RgbdSensor (drake_model.camera)
+    # who draws the frame: "vtk", drake_model.vtk_camera (RenderEngineVtk's pipeline drawn by
+    # VTK, its FXAA pass done on the CPU: the same frame within a grey level or two, two thirds
+    # of the CPU), or "drake", RenderEngineVtk itself through an RgbdSensor (drake_model.camera)
     camera_renderer: Literal["vtk", "drake"] = "vtk"
     jpeg_quality: int = 90
     truth_rate_hz: float = 50.0

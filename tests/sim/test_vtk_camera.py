@@ -1,9 +1,10 @@
-"""drake_model.vtk_camera: the sim camera's frame drawn by VTK without RenderEngineVtk's FXAA pass.
+"""drake_model.vtk_camera and drake_model.fxaa: the sim camera's frame drawn by VTK, its FXAA on the CPU.
 
-RenderEngineVtk (through an RgbdSensor, drake_model.camera) is the reference: on the shipped
+RenderEngineVtk (through an RgbdSensor, drake_model.camera) is the reference, on the shipped
 scenarios' three lightings (the sun overhead on a plain floor, a lamp on tiles, a low sun
-casting shadows on wood) the frame is the same but along edges, and the vision pipeline
-finds the same obstacle in both.
+casting shadows on wood): with VTK's own FXAA pass the frame is RenderEngineVtk's to the bit
+(the same pipeline); with the CPU's FXAA the same within a grey level or two but for a few
+pixels; without FXAA the same but along edges; and the vision pipeline finds the same obstacle.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import cv2  # noqa: E402
 from pydrake.systems.framework import DiagramBuilder  # noqa: E402
 
 from drake_model.camera import FAR_M, NEAR_M, add_camera, color_image  # noqa: E402
+from drake_model.fxaa import fxaa  # noqa: E402
 from drake_model.vtk_camera import VtkCamera, projection_matrix  # noqa: E402
 from drake_model.world import build_world, set_robot_pose  # noqa: E402
 from services.vision.node import VisionConfig, load_setup  # noqa: E402
@@ -34,7 +36,8 @@ SCENARIOS = DEPLOY_DIR.parent / "drake_model" / "scenarios"
 
 @pytest.fixture(scope="module", params=["paper_one_box", "tiles_lamp", "wood_low_sun"])
 def frames(request):
-    """Both renderers' frames of one scenario: the robot at its start, and 5 cm on, turned 0.1 rad."""
+    """RenderEngineVtk's frames of one scenario and VtkCamera's (by anti-aliasing mode): the robot
+    at its start, and 5 cm on, turned 0.1 rad."""
     scn = load_scenario(SCENARIOS / f"{request.param}.toml")
     builder = DiagramBuilder()
     world = build_world(builder, scn)
@@ -42,25 +45,61 @@ def frames(request):
     diagram = builder.Build()
     ctx = diagram.CreateDefaultContext()
     pctx = world.plant.GetMyMutableContextFromRoot(ctx)
-    vtk_camera = VtkCamera(world, ctx)
+    camera = VtkCamera(world, ctx)
     (sx, sy), yaw = scn.start_xy, scn.start_yaw
     out = []
     for dx, dyaw in ((0.0, 0.0), (0.05, 0.1)):
         set_robot_pose(world.plant, pctx, (sx + dx * math.cos(yaw), sy + dx * math.sin(yaw), yaw + dyaw),
                        instance=world.robot)
-        out.append((color_image(sensor, ctx, bgr=True), vtk_camera.render(bgr=True)))
+        ours = {}
+        for mode in ("cpu", "vtk", "off"):
+            camera.set_fxaa(mode)
+            ours[mode] = camera.render(bgr=True)
+        out.append((color_image(sensor, ctx, bgr=True), ours))
     return request.param, out
 
 
-def test_the_frame_is_render_engine_vtks_but_along_edges(frames):
-    """FXAA changes only pixels on an edge of the image: everywhere else the two agree."""
+def _diff(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    assert a.shape == b.shape and a.dtype == b.dtype == np.uint8
+    return np.abs(a.astype(np.int16) - b.astype(np.int16)).max(axis=2)
+
+
+# Shadows (wood_low_sun) differ a little however the frame is anti-aliased: this VTK (9.7) and the
+# one inside pydrake 1.51 sample the shadow map a little differently, by up to 6 grey levels in
+# a few thousand pixels of the shadowed floor.
+SHADOWS = "wood_low_sun"
+
+
+def test_with_vtks_fxaa_pass_the_frame_is_render_engine_vtks(frames):
+    """The same scene, lights, passes, window and projection as RenderEngineVtk: the same frame
+    to the bit without shadows."""
     name, pairs = frames
     for ref, ours in pairs:
-        assert ours.shape == ref.shape and ours.dtype == np.uint8
-        d = np.abs(ref.astype(np.int16) - ours.astype(np.int16)).max(axis=2)
-        assert d.mean() < 1.0, name
+        if name != SHADOWS:
+            np.testing.assert_array_equal(ours["vtk"], ref, err_msg=name)
+        else:
+            d = _diff(ref, ours["vtk"])
+            assert d.max() <= 8 and d.mean() < 0.1, name
+
+
+def test_with_the_cpus_fxaa_the_frame_is_render_engine_vtks_within_a_grey_level_or_two(frames):
+    name, pairs = frames
+    for ref, ours in pairs:
+        d = _diff(ref, ours["cpu"])
+        if name == SHADOWS:                                 # the shadow map's differences, as above
+            d = np.where(_diff(ref, ours["vtk"]) > 0, 0, d)
+        assert d.mean() < 0.02, name
+        assert (d > 2).sum() <= 60, name                    # of 307,200 pixels
+        assert d.max() <= 32, name
+
+
+def test_without_fxaa_the_frame_differs_only_along_edges(frames):
+    """What the anti-aliasing changes: pixels on edges, a few thousand at most."""
+    name, pairs = frames
+    for ref, ours in pairs:
+        d = _diff(ref, ours["off"])
         off = d > 8
-        assert off.mean() < 0.02, name                      # a few thousand pixels of 307,200 at most
+        assert 0 < off.sum() and off.mean() < 0.02, name
         gray = cv2.cvtColor(ref, cv2.COLOR_BGR2GRAY)
         band = cv2.dilate(cv2.Canny(gray, 8, 24), np.ones((5, 5), np.uint8)) > 0
         assert (off & ~band).sum() <= 0.02 * off.sum() + 5, name   # the differences lie along edges
@@ -72,11 +111,29 @@ def test_vision_finds_the_same_obstacle_in_both_frames(frames):
     camera, cal = load_setup(cfg, str(DEPLOY_DIR / "vision.toml"))
     pipe = Pipeline(camera, cfg.pipeline, cal)
     for ref, ours in pairs:
-        a, b = pipe.process(ref), pipe.process(ours)
+        a, b = pipe.process(ref), pipe.process(ours["cpu"])
         assert a.obstacle and b.obstacle, name
-        assert b.blob.distance_m == pytest.approx(a.blob.distance_m, rel=0.01), name
-        assert b.blob.bearing_rad == pytest.approx(a.blob.bearing_rad, abs=0.005), name
-        assert b.blob.area_px == pytest.approx(a.blob.area_px, rel=0.03), name
+        assert b.blob.distance_m == pytest.approx(a.blob.distance_m, rel=0.002), name
+        assert b.blob.bearing_rad == pytest.approx(a.blob.bearing_rad, abs=0.001), name
+        assert b.blob.area_px == pytest.approx(a.blob.area_px, rel=0.005), name
+
+
+def test_fxaa_leaves_flat_regions_and_blends_a_jagged_edge():
+    """A dark region whose border steps one pixel every 8 columns (an aliased line): pixels away
+    from the border stay as they are; pixels along it take values between the two sides."""
+    h, w = 40, 64
+    img = np.full((h, w, 3), 200, np.uint8)
+    for x in range(w):
+        img[: 12 + x // 8, x] = 30
+    out = fxaa(img)
+    assert out.shape == img.shape and out.dtype == np.uint8
+    changed = np.any(out != img, axis=2)
+    assert changed.sum() > 0
+    ys, xs = np.nonzero(changed)
+    border = 12 + xs // 8
+    assert np.all(np.abs(ys - border) <= 1)                  # only next to the border
+    assert np.all((out[changed] > 30) & (out[changed] < 200))
+    np.testing.assert_array_equal(fxaa(np.full((h, w, 3), 90, np.uint8)), np.full((h, w, 3), 90, np.uint8))
 
 
 @pytest.mark.parametrize("size", [(640, 480), (320, 240), (480, 640)])

@@ -1,0 +1,150 @@
+"""FXAA (fast approximate anti-aliasing) on the CPU, as VTK's FXAA pass computes it.
+
+RenderEngineVtk ends every colour frame with VTK's FXAA pass (vtkOpenGLFXAAPass, its default
+options). On a CPU renderer that pass costs more than drawing the frame: it runs its whole
+shader for every pixel. `fxaa` computes the same result with numpy, and does the work of the
+shader's early exit only once: most pixels have too little contrast around them and are left
+as they are, so only the pixels along edges (a few thousand of 307,200) are searched.
+
+For each pixel C with its neighbours N, S, W, E (rows are the image's rows bottom-up, as OpenGL
+stores them: N is the row below in the picture) and luminance L = 0.299 R + 0.587 G + 0.114 B:
+
+1. early exit: left unchanged when max(L) - min(L) over C, N, S, W, E is below
+   max(hard_contrast, relative_contrast * max(L));
+2. sub-pixel blend: b = min(subpixel_blend_limit, max(0, |mean(L_NSWE) - L_C| / range -
+   subpixel_contrast) / (1 - subpixel_contrast)), towards the mean colour of the 3 x 3
+   neighbourhood;
+3. edge direction: the 3 x 3 second differences across rows against across columns (weights
+   1 2 1 / 2 4 2) say whether the edge runs along the row or along the column; HC is the
+   neighbour across the edge with the larger contrast to C (N or W on a tie);
+4. endpoint search, up to `endpoint_search` pixels each way along the edge, on C's line and on
+   HC's line (texel centres, clamped to the image): an end is where a sample of C's line is
+   nearer in luminance to HC than to C, or a sample of HC's line nearer to C than to HC;
+5. edge blend: when the sample of C's line at the nearer end is nearer to HC than to C, C is
+   resampled `0.5 - d_near / (d_N + d_P)` of a pixel towards HC (linear interpolation);
+6. the result is mix(edge sample, 3 x 3 mean, b), rounded to 8 bits.
+
+Measured against RenderEngineVtk's frames (tests/sim/test_vtk_camera.py): the same to a grey
+level or two, the difference of the GPU's 8-bit interpolation weights.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+LUMA = np.array([0.299, 0.587, 0.114], dtype=np.float32)
+
+
+@dataclass(frozen=True)
+class FxaaOptions:
+    """vtkFXAAOptions' defaults (those RenderEngineVtk uses)."""
+
+    relative_contrast: float = 0.125
+    hard_contrast: float = 0.0625
+    subpixel_blend_limit: float = 0.75
+    subpixel_contrast: float = 0.25
+    endpoint_search: int = 12
+
+
+def fxaa(img: np.ndarray, opts: FxaaOptions = FxaaOptions(), *, bgr: bool = False) -> np.ndarray:
+    """Anti-alias an (H, W, 3) uint8 image stored bottom-up (OpenGL's row order), RGB (or BGR
+    with `bgr`); returns a new uint8 image of the same shape."""
+    import cv2
+
+    h, w, _ = img.shape
+    flat = img.reshape(-1, 3)
+    weights = (LUMA[::-1] if bgr else LUMA) * np.float32(1.0 / 255.0)
+
+    def at(y, x):
+        """Flat pixel indices, clamped to the image as a texel lookup is."""
+        return np.minimum(np.maximum(y, 0), h - 1) * w + np.minimum(np.maximum(x, 0), w - 1)
+
+    def lum(i):
+        """The luminance (0..1) of the pixels at flat indices `i`."""
+        return np.take(flat, i, axis=0).astype(np.float32) @ weights
+
+    # 1. early exit. Candidates from the 8-bit luminance (within a grey level of the exact one,
+    #    so the test is loosened by two), then the exact test on them alone.
+    l8 = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY if bgr else cv2.COLOR_RGB2GRAY)
+    cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+    max8 = cv2.dilate(l8, cross, borderType=cv2.BORDER_REPLICATE)
+    rng8p = cv2.add(cv2.subtract(max8, cv2.erode(l8, cross, borderType=cv2.BORDER_REPLICATE)), 2)
+    hard8 = int(np.floor(255.0 * opts.hard_contrast))
+    cand = cv2.bitwise_and(cv2.compare(rng8p, hard8, cv2.CMP_GE),
+                           cv2.compare(cv2.multiply(rng8p, 1.0 / opts.relative_contrast), max8, cv2.CMP_GE))
+    out = img.copy()
+    pts = cv2.findNonZero(cand)
+    if pts is None:
+        return out
+    pts = pts.reshape(-1, 2).astype(np.int64)         # (x, y), row after row
+    xs, ys = pts[:, 0], pts[:, 1]
+    dy3, dx3 = np.divmod(np.arange(9), 3)
+    dy3, dx3 = dy3 - 1, dx3 - 1                        # NW N NE / W C E / SW S SE
+    i3 = at(ys[:, None] + dy3, xs[:, None] + dx3)
+    rgb3 = np.take(flat, i3, axis=0).astype(np.float32)          # (n, 9, 3)
+    nb = rgb3 @ weights
+    lNW, lN, lNE, lW, lC, lE, lSW, lS, lSE = nb.T
+    lmax = np.maximum(np.maximum(np.maximum(lN, lS), np.maximum(lW, lE)), lC)
+    r = lmax - np.minimum(np.minimum(np.minimum(lN, lS), np.minimum(lW, lE)), lC)
+    keep = r >= np.maximum(np.float32(opts.relative_contrast) * lmax, np.float32(opts.hard_contrast))
+    if not keep.any():
+        return out
+    ys, xs, rgb3, r = ys[keep], xs[keep], rgb3[keep], r[keep]
+    lNW, lN, lNE, lW, lC, lE, lSW, lS, lSE = nb[keep].T
+    n = ys.size
+    # 2. sub-pixel blend, towards the 3 x 3 mean colour
+    sub = np.maximum(np.float32(0.0), np.abs(np.float32(0.25) * (lN + lS + lW + lE) - lC) / r
+                     - np.float32(opts.subpixel_contrast))
+    blend = np.minimum(np.float32(opts.subpixel_blend_limit), sub / np.float32(1.0 - opts.subpixel_contrast))
+    mean = rgb3.sum(axis=1) * np.float32(1.0 / 9.0)
+    # 3. the edge's direction, and HC across it
+    edge_vert = (np.float32(2.0) * np.abs(-2 * lC + lW + lE) + np.abs(-2 * lN + lNW + lNE)
+                 + np.abs(-2 * lS + lSW + lSE)) / np.float32(12.0)
+    edge_horz = (np.float32(2.0) * np.abs(-2 * lC + lN + lS) + np.abs(-2 * lW + lNW + lSW)
+                 + np.abs(-2 * lE + lNE + lSE)) / np.float32(12.0)
+    horz = edge_horz >= edge_vert                      # the edge runs along the row
+    hc1, hc2 = np.where(horz, lN, lW), np.where(horz, lS, lE)
+    first = np.abs(lC - hc1) >= np.abs(lC - hc2)       # N or W on a tie
+    lHC = np.where(first, hc1, hc2)
+    sign = np.where(first, -1, 1)                      # towards HC: N (a row up) or W (a column left) is -1
+    py, px = np.where(horz, sign, 0), np.where(horz, 0, sign)      # C -> HC
+    ey, ex = np.where(horz, 0, 1), np.where(horz, 1, 0)            # one pixel along the edge
+    # 4. endpoint search on C's line and HC's line, each way: k is the step of the end
+    #    (endpoint_search + 1 when none was found), l_c C's line there. The first steps for
+    #    every pixel at once, then the rest for those still on their edge.
+    S = opts.endpoint_search
+    rows = np.arange(n)
+    k, l_c = {}, {}
+    for way in (-1, 1):
+        k[way] = np.full(n, S + 1)
+        l_c[way] = np.zeros(n, dtype=np.float32)
+        todo = rows
+        for a, b in ((1, min(3, S)), (4, S)):
+            if a > b or todo.size == 0:
+                continue
+            steps = np.arange(a, b + 1)
+            y = ys[todo, None] + way * steps * ey[todo, None]
+            x = xs[todo, None] + way * steps * ex[todo, None]
+            lc, lh = lum(at(y, x)), lum(at(y + py[todo, None], x + px[todo, None]))
+            c0, hc0 = lC[todo, None], lHC[todo, None]
+            end = (np.abs(lh - hc0) > np.abs(lh - c0)) | (np.abs(lc - c0) > np.abs(lc - hc0))
+            found, j = end.any(axis=1), end.argmax(axis=1)
+            k[way][todo[found]] = a + j[found]
+            l_c[way][todo] = lc[np.arange(todo.size), np.where(found, j, steps.size - 1)]
+            todo = todo[~found]
+    k_n, k_p = k[-1], k[1]
+    # 5. the edge blend: C resampled towards HC
+    dist = np.minimum(k_n, k_p).astype(np.float32)
+    l_near = np.where(k_n < k_p, l_c[-1], l_c[1])
+    need = np.abs(l_near - lHC) < np.abs(l_near - lC)
+    offset = np.float32(0.5) - dist / (k_n + k_p).astype(np.float32)
+    rgbC = rgb3[:, 4]
+    rgbHC = rgb3[rows, 4 + 3 * py + px]                # N, S, W or E of the 3 x 3
+    wgt = np.where(need, offset, np.float32(0.0))[:, None]
+    edge = rgbC + (rgbHC - rgbC) * wgt
+    # 6. mix with the sub-pixel blend, to 8 bits
+    res = edge + (mean - edge) * blend[:, None]
+    out[ys, xs] = np.clip(np.rint(res), 0, 255).astype(np.uint8)
+    return out
