@@ -109,7 +109,8 @@ def color_image(sensor, diagram_context, *, bgr: bool = False) -> np.ndarray:
 
 
 def bench_render(frames: int = 20, camera: CameraFile | None = None) -> dict:
-    """Median render time of one frame (robot standing before a box)."""
+    """Median render time of one frame (robot standing before a box): RenderEngineVtk's, and
+    drake_model.vtk_camera's (the closed loop's; None without the vtk package), side by side."""
     from pydrake.systems.framework import DiagramBuilder
 
     from drake_model.world import build_world, set_robot_pose
@@ -124,20 +125,32 @@ def bench_render(frames: int = 20, camera: CameraFile | None = None) -> dict:
     ctx = diagram.CreateDefaultContext()
     pctx = world.plant.GetMyMutableContextFromRoot(ctx)
     set_robot_pose(world.plant, pctx, instance=world.robot)
-    color_image(sensor, ctx)       # the first frame builds the VTK pipeline
-    times = []
-    for k in range(frames):
-        set_robot_pose(world.plant, pctx, (0.001 * (k + 1), 0.0, 0.0), instance=world.robot)
-        t0 = time.perf_counter()
-        color_image(sensor, ctx)
-        times.append(time.perf_counter() - t0)
-    return {"render_ms_median": 1e3 * float(np.median(times)), "frames": frames}
+    try:
+        from drake_model.vtk_camera import VtkCamera
+        vtk_camera = VtkCamera(world, ctx, camera)
+    except (ImportError, RuntimeError):
+        vtk_camera = None
+    renders = {"render_ms_median": lambda: color_image(sensor, ctx)}
+    if vtk_camera is not None:
+        renders["vtk_camera_render_ms_median"] = vtk_camera.render
+    out: dict = {"vtk_camera_render_ms_median": None}
+    for key, render in renders.items():
+        render()                   # the first frame builds the VTK pipeline
+        times = []
+        for k in range(frames):
+            set_robot_pose(world.plant, pctx, (0.001 * (k + 1), 0.0, 0.0), instance=world.robot)
+            t0 = time.perf_counter()
+            render()
+            times.append(time.perf_counter() - t0)
+        out[key] = 1e3 * float(np.median(times))
+    return {**out, "frames": frames}
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m drake_model.camera",
                                 description="Render the sim camera: time it (--bench) or save a frame (--save FILE.png).")
-    p.add_argument("--bench", action="store_true", help="median render time of a 640 x 480 frame")
+    p.add_argument("--bench", action="store_true",
+                   help="median render time of a 640 x 480 frame, RenderEngineVtk's and VtkCamera's")
     p.add_argument("--save", metavar="FILE.png", help="save one frame of the robot before a box (needs OpenCV)")
     args = p.parse_args(argv)
     if args.bench:

@@ -48,9 +48,26 @@ class FxaaOptions:
     endpoint_search: int = 12
 
 
-def fxaa(img: np.ndarray, opts: FxaaOptions = FxaaOptions(), *, bgr: bool = False) -> np.ndarray:
+def candidates(img: np.ndarray, opts: FxaaOptions = FxaaOptions(), *, bgr: bool = False) -> np.ndarray:
+    """The pixels step 1 may let through, from the 8-bit luminance (within a grey level of the
+    exact one, so the test is loosened by two): a uint8 mask (255 = a candidate), a superset of
+    the pixels FXAA changes. `cv2.countNonZero` of it is the work `fxaa` will do."""
+    import cv2
+
+    l8 = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY if bgr else cv2.COLOR_RGB2GRAY)
+    cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+    max8 = cv2.dilate(l8, cross, borderType=cv2.BORDER_REPLICATE)
+    rng8p = cv2.add(cv2.subtract(max8, cv2.erode(l8, cross, borderType=cv2.BORDER_REPLICATE)), 2)
+    hard8 = int(np.floor(255.0 * opts.hard_contrast))
+    return cv2.bitwise_and(cv2.compare(rng8p, hard8, cv2.CMP_GE),
+                           cv2.compare(cv2.multiply(rng8p, 1.0 / opts.relative_contrast), max8, cv2.CMP_GE))
+
+
+def fxaa(img: np.ndarray, opts: FxaaOptions = FxaaOptions(), *, bgr: bool = False,
+         mask: np.ndarray | None = None) -> np.ndarray:
     """Anti-alias an (H, W, 3) uint8 image stored bottom-up (OpenGL's row order), RGB (or BGR
-    with `bgr`); returns a new uint8 image of the same shape."""
+    with `bgr`); returns a new uint8 image of the same shape. `mask`: `candidates(img)`, when
+    the caller has it already."""
     import cv2
 
     h, w, _ = img.shape
@@ -65,17 +82,9 @@ def fxaa(img: np.ndarray, opts: FxaaOptions = FxaaOptions(), *, bgr: bool = Fals
         """The luminance (0..1) of the pixels at flat indices `i`."""
         return np.take(flat, i, axis=0).astype(np.float32) @ weights
 
-    # 1. early exit. Candidates from the 8-bit luminance (within a grey level of the exact one,
-    #    so the test is loosened by two), then the exact test on them alone.
-    l8 = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY if bgr else cv2.COLOR_RGB2GRAY)
-    cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
-    max8 = cv2.dilate(l8, cross, borderType=cv2.BORDER_REPLICATE)
-    rng8p = cv2.add(cv2.subtract(max8, cv2.erode(l8, cross, borderType=cv2.BORDER_REPLICATE)), 2)
-    hard8 = int(np.floor(255.0 * opts.hard_contrast))
-    cand = cv2.bitwise_and(cv2.compare(rng8p, hard8, cv2.CMP_GE),
-                           cv2.compare(cv2.multiply(rng8p, 1.0 / opts.relative_contrast), max8, cv2.CMP_GE))
+    # 1. early exit: the candidates, then the exact test on them alone
     out = img.copy()
-    pts = cv2.findNonZero(cand)
+    pts = cv2.findNonZero(candidates(img, opts, bgr=bgr) if mask is None else mask)
     if pts is None:
         return out
     pts = pts.reshape(-1, 2).astype(np.int64)         # (x, y), row after row

@@ -23,8 +23,10 @@ pixels along edges:
 - the camera: the pinhole model's intrinsics as Drake's projection matrix
   (RenderCameraCore::CalcProjectionMatrix), the clipping range of drake_model.camera, posed at
   X_WC = X_WB X_BC of the camera file (x right, y down, z forward);
-- anti-aliasing (`fxaa`): "cpu" (drake_model.fxaa on the window's pixels, the default), "vtk"
-  (VTK's own FXAA pass: RenderEngineVtk's frame to the bit, and as slow) or "off".
+- anti-aliasing (`fxaa`): "cpu" (drake_model.fxaa on the window's pixels), "vtk" (VTK's own FXAA
+  pass: RenderEngineVtk's frame to the bit, and as slow), "auto" (the default: per frame the
+  cheaper of the two, by the number of edge pixels of the frame before, `AUTO_CPU_MAX_CANDIDATES`)
+  or "off".
 
 tests/sim/test_vtk_camera.py compares the frames with RenderEngineVtk's (an RgbdSensor,
 drake_model.camera): with "vtk" they are the same to the bit, with "cpu" the same within a grey
@@ -36,10 +38,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from drake_model.fxaa import candidates as fxaa_candidates
 from drake_model.fxaa import fxaa as cpu_fxaa
 from shared.camera import CameraFile, CameraModel, camera_pose_in_body, default_camera
 
-FXAA_MODES = ("cpu", "vtk", "off")     # drake_model.fxaa after the frame; VTK's FXAA pass; none
+FXAA_MODES = ("auto", "cpu", "vtk", "off")     # see the module docstring
+# "auto": a frame whose last frame had more FXAA candidate pixels than this (a textured floor's
+# grout and seams: tens of thousands) gets VTK's pass, cheaper than the CPU's then (about 2 us
+# of CPU a candidate against a fixed 19 ms a frame here); the rest the CPU's
+AUTO_CPU_MAX_CANDIDATES = 6000
 CYLINDER_FACETS = 50          # RenderEngineVtk's vtkCylinderSource resolution
 SPHERE_FACETS = 50            # ... and vtkTexturedSphereSource's theta and phi resolution
 SHADOW_EXPONENTIAL_CONSTANT = 80.0
@@ -108,7 +115,7 @@ class VtkCamera:
     """
 
     def __init__(self, world, diagram_context, camera: CameraFile | None = None, *, params=None,
-                 fxaa: str = "cpu"):
+                 fxaa: str = "auto"):
         try:
             import vtk
         except ImportError as exc:
@@ -212,7 +219,12 @@ class VtkCamera:
         if mode not in FXAA_MODES:
             raise ValueError(f"VtkCamera: fxaa must be one of {list(FXAA_MODES)}, not {mode!r}")
         self.fxaa = mode
-        self.renderer.SetPass(self._fxaa_pass if mode == "vtk" else self._camera_pass)
+        self._candidates = 0                           # FXAA candidates of the last frame ("auto")
+        self._pass_fxaa(mode == "vtk")
+
+    def _pass_fxaa(self, on: bool) -> None:
+        self._vtk_fxaa = on
+        self.renderer.SetPass(self._fxaa_pass if on else self._camera_pass)
 
     def _actor(self, shape, props):
         """The colour actor of one shape, as RenderEngineVtk makes it (None: a shape it ignores)."""
@@ -300,6 +312,11 @@ class VtkCamera:
         self.grab.Update()
         rgba = vtk_to_numpy(self.grab.GetOutput().GetPointData().GetScalars()).reshape(self.win_h, self.win_w, 4)
         rgb = cv2.cvtColor(rgba, cv2.COLOR_RGBA2BGR if bgr else cv2.COLOR_RGBA2RGB)
-        if self.fxaa == "cpu":
-            rgb = cpu_fxaa(rgb, bgr=bgr)        # on the whole window, as the pass would be
+        if self.fxaa in ("cpu", "auto"):
+            mask = fxaa_candidates(rgb, bgr=bgr)
+            self._candidates = cv2.countNonZero(mask)
+            if not self._vtk_fxaa:
+                rgb = cpu_fxaa(rgb, bgr=bgr, mask=mask)     # on the whole window, as the pass would be
+            if self.fxaa == "auto":             # the next frame's
+                self._pass_fxaa(self._candidates > AUTO_CPU_MAX_CANDIDATES)
         return np.ascontiguousarray(rgb[self.height - 1::-1, :self.width])    # OpenGL's rows run bottom-up

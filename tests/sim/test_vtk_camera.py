@@ -55,6 +55,10 @@ def frames(request):
         for mode in ("cpu", "vtk", "off"):
             camera.set_fxaa(mode)
             ours[mode] = camera.render(bgr=True)
+        camera.set_fxaa("auto")
+        camera.render(bgr=True)                     # "auto" picks by the frame before
+        ours["auto"] = camera.render(bgr=True)
+        ours["auto_used_vtk"] = camera._vtk_fxaa
         out.append((color_image(sensor, ctx, bgr=True), ours))
     return request.param, out
 
@@ -91,6 +95,15 @@ def test_with_the_cpus_fxaa_the_frame_is_render_engine_vtks_within_a_grey_level_
         assert d.mean() < 0.02, name
         assert (d > 2).sum() <= 60, name                    # of 307,200 pixels
         assert d.max() <= 32, name
+
+
+def test_auto_takes_vtks_pass_for_a_frame_of_many_edges_and_the_cpus_otherwise(frames):
+    """A textured floor's grout and seams (tiles_lamp, wood_low_sun) give tens of thousands of
+    edge pixels, the plain floor (paper_one_box) a few thousand."""
+    name, pairs = frames
+    for _ref, ours in pairs:
+        assert ours["auto_used_vtk"] == (name in ("tiles_lamp", "wood_low_sun")), name
+        np.testing.assert_array_equal(ours["auto"], ours["vtk" if ours["auto_used_vtk"] else "cpu"])
 
 
 def test_without_fxaa_the_frame_differs_only_along_edges(frames):
