@@ -70,17 +70,15 @@ def fxaa(img: np.ndarray, opts: FxaaOptions = FxaaOptions(), *, bgr: bool = Fals
     the caller has it already."""
     import cv2
 
-    h, w, _ = img.shape
-    flat = img.reshape(-1, 3)
-    weights = (LUMA[::-1] if bgr else LUMA) * np.float32(1.0 / 255.0)
-
-    def at(y, x):
-        """Flat pixel indices, clamped to the image as a texel lookup is."""
-        return np.minimum(np.maximum(y, 0), h - 1) * w + np.minimum(np.maximum(x, 0), w - 1)
-
-    def lum(i):
-        """The luminance (0..1) of the pixels at flat indices `i`."""
-        return np.take(flat, i, axis=0).astype(np.float32) @ weights
+    # The luminance (0..1) of every pixel, in a copy padded by `m` pixels that repeat the border
+    # (a texel lookup clamps to the image), and the image padded the same: a lookup is a flat
+    # index, one row down (S) `wp` further.
+    m = opts.endpoint_search + 2                       # the farthest: the search's last step, across the edge
+    L = cv2.cvtColor(img.astype(np.float32), cv2.COLOR_BGR2GRAY if bgr else cv2.COLOR_RGB2GRAY)
+    L *= np.float32(1.0 / 255.0)
+    Lp = cv2.copyMakeBorder(L, m, m, m, m, cv2.BORDER_REPLICATE).ravel()
+    flat = cv2.copyMakeBorder(img, m, m, m, m, cv2.BORDER_REPLICATE).reshape(-1, 3)
+    wp = img.shape[1] + 2 * m
 
     # 1. early exit: the candidates, then the exact test on them alone
     out = img.copy()
@@ -89,25 +87,25 @@ def fxaa(img: np.ndarray, opts: FxaaOptions = FxaaOptions(), *, bgr: bool = Fals
         return out
     pts = pts.reshape(-1, 2).astype(np.int64)         # (x, y), row after row
     xs, ys = pts[:, 0], pts[:, 1]
+    c = (ys + m) * wp + (xs + m)                       # C's index
     dy3, dx3 = np.divmod(np.arange(9), 3)
-    dy3, dx3 = dy3 - 1, dx3 - 1                        # NW N NE / W C E / SW S SE
-    i3 = at(ys[:, None] + dy3, xs[:, None] + dx3)
+    i3 = c[:, None] + ((dy3 - 1) * wp + (dx3 - 1))     # NW N NE / W C E / SW S SE
     rgb3 = np.take(flat, i3, axis=0).astype(np.float32)          # (n, 9, 3)
-    nb = rgb3 @ weights
+    nb = np.take(Lp, i3)
     lNW, lN, lNE, lW, lC, lE, lSW, lS, lSE = nb.T
     lmax = np.maximum(np.maximum(np.maximum(lN, lS), np.maximum(lW, lE)), lC)
     r = lmax - np.minimum(np.minimum(np.minimum(lN, lS), np.minimum(lW, lE)), lC)
     keep = r >= np.maximum(np.float32(opts.relative_contrast) * lmax, np.float32(opts.hard_contrast))
     if not keep.any():
         return out
-    ys, xs, rgb3, r = ys[keep], xs[keep], rgb3[keep], r[keep]
+    ys, xs, c, rgb3, r = ys[keep], xs[keep], c[keep], rgb3[keep], r[keep]
     lNW, lN, lNE, lW, lC, lE, lSW, lS, lSE = nb[keep].T
     n = ys.size
     # 2. sub-pixel blend, towards the 3 x 3 mean colour
     sub = np.maximum(np.float32(0.0), np.abs(np.float32(0.25) * (lN + lS + lW + lE) - lC) / r
                      - np.float32(opts.subpixel_contrast))
     blend = np.minimum(np.float32(opts.subpixel_blend_limit), sub / np.float32(1.0 - opts.subpixel_contrast))
-    mean = rgb3.sum(axis=1) * np.float32(1.0 / 9.0)
+    mean = np.add.reduce(rgb3, axis=1) * np.float32(1.0 / 9.0)
     # 3. the edge's direction, and HC across it
     edge_vert = (np.float32(2.0) * np.abs(-2 * lC + lW + lE) + np.abs(-2 * lN + lNW + lNE)
                  + np.abs(-2 * lS + lSW + lSE)) / np.float32(12.0)
@@ -118,8 +116,8 @@ def fxaa(img: np.ndarray, opts: FxaaOptions = FxaaOptions(), *, bgr: bool = Fals
     first = np.abs(lC - hc1) >= np.abs(lC - hc2)       # N or W on a tie
     lHC = np.where(first, hc1, hc2)
     sign = np.where(first, -1, 1)                      # towards HC: N (a row up) or W (a column left) is -1
-    py, px = np.where(horz, sign, 0), np.where(horz, 0, sign)      # C -> HC
-    ey, ex = np.where(horz, 0, 1), np.where(horz, 1, 0)            # one pixel along the edge
+    across = sign * np.where(horz, wp, 1)              # C -> HC
+    along = np.where(horz, 1, wp)                      # one pixel along the edge
     # 4. endpoint search on C's line and HC's line, each way: k is the step of the end
     #    (endpoint_search + 1 when none was found), l_c C's line there. The first steps for
     #    every pixel at once, then the rest for those still on their edge.
@@ -134,9 +132,8 @@ def fxaa(img: np.ndarray, opts: FxaaOptions = FxaaOptions(), *, bgr: bool = Fals
             if a > b or todo.size == 0:
                 continue
             steps = np.arange(a, b + 1)
-            y = ys[todo, None] + way * steps * ey[todo, None]
-            x = xs[todo, None] + way * steps * ex[todo, None]
-            lc, lh = lum(at(y, x)), lum(at(y + py[todo, None], x + px[todo, None]))
+            i = c[todo, None] + (way * steps) * along[todo, None]
+            lc, lh = np.take(Lp, i), np.take(Lp, i + across[todo, None])
             c0, hc0 = lC[todo, None], lHC[todo, None]
             end = (np.abs(lh - hc0) > np.abs(lh - c0)) | (np.abs(lc - c0) > np.abs(lc - hc0))
             found, j = end.any(axis=1), end.argmax(axis=1)
@@ -150,7 +147,8 @@ def fxaa(img: np.ndarray, opts: FxaaOptions = FxaaOptions(), *, bgr: bool = Fals
     need = np.abs(l_near - lHC) < np.abs(l_near - lC)
     offset = np.float32(0.5) - dist / (k_n + k_p).astype(np.float32)
     rgbC = rgb3[:, 4]
-    rgbHC = rgb3[rows, 4 + 3 * py + px]                # N, S, W or E of the 3 x 3
+    to_hc = np.where(horz, 3, 1) * sign                # N, S, W or E of the 3 x 3
+    rgbHC = rgb3[rows, 4 + to_hc]
     wgt = np.where(need, offset, np.float32(0.0))[:, None]
     edge = rgbC + (rgbHC - rgbC) * wgt
     # 6. mix with the sub-pixel blend, to 8 bits
