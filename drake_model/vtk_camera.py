@@ -77,6 +77,45 @@ def _vtk_matrix(T: np.ndarray):
     return m
 
 
+# A box's six faces as RenderEngineVtk makes them: face axis (index, sign) and its frame's x and y
+# axes, each (index, sign). The quads' corners go (-1, -1), (1, -1), (1, 1), (-1, 1) in (Fx, Fy).
+_BOX_FACES = (((0, 1), (1, 1), (2, 1)), ((0, -1), (1, -1), (2, 1)), ((1, 1), (0, -1), (2, 1)),
+              ((1, -1), (0, 1), (2, 1)), ((2, 1), (0, 1), (1, 1)), ((2, -1), (0, 1), (1, -1)))
+
+
+def box_polydata(size: tuple[float, float, float]):
+    """A box of `size` (x, y, z, m) about its origin as RenderEngineVtk draws one: 24 points in
+    double precision, a quad a face with its normal and texture coordinates 0..1. (The same
+    points give the same pixels along an edge that passes close to a pixel's centre.)"""
+    import vtk
+    points = vtk.vtkPoints()
+    points.SetDataTypeToDouble()
+    normals = vtk.vtkFloatArray()
+    normals.SetNumberOfComponents(3)
+    normals.SetName("Normals")
+    uvs = vtk.vtkFloatArray()
+    uvs.SetNumberOfComponents(2)
+    uvs.SetName("TCoords")
+    polys = vtk.vtkCellArray()
+    half = 0.5 * np.asarray(size, dtype=float)
+    for (z, sz), (x, sx), (y, sy) in _BOX_FACES:
+        Fz, Fx, Fy = np.zeros(3), np.zeros(3), np.zeros(3)
+        Fz[z], Fx[x], Fy[y] = sz, sx, sy
+        first = points.GetNumberOfPoints()
+        for u, v in ((-1, -1), (1, -1), (1, 1), (-1, 1)):
+            p = half[z] * Fz + (u * half[x]) * Fx + (v * half[y]) * Fy
+            points.InsertNextPoint(*p)
+            normals.InsertNextTuple3(*Fz)
+            uvs.InsertNextTuple2((u + 1) * 0.5, (v + 1) * 0.5)
+        polys.InsertNextCell(4, [first, first + 1, first + 2, first + 3])
+    data = vtk.vtkPolyData()
+    data.SetPoints(points)
+    data.GetPointData().SetNormals(normals)
+    data.GetPointData().SetTCoords(uvs)
+    data.SetPolys(polys)
+    return data
+
+
 def _light(param):
     """A vtkLight from a pydrake LightParameter, as RenderEngineVtk makes it."""
     import vtk
@@ -185,6 +224,7 @@ class VtkCamera:
         cam.SetExplicitProjectionTransformMatrix(_vtk_matrix(self.projection))
         self.camera = cam
         self.renderer = ren
+        self._X_WC = vtk.vtkTransform()
         self.set_fxaa(fxaa)
 
         win = vtk.vtkEGLRenderWindow() if hasattr(vtk, "vtkEGLRenderWindow") else vtk.vtkRenderWindow()
@@ -232,10 +272,8 @@ class VtkCamera:
         from pydrake.geometry import Box, Cylinder, HalfSpace, Mesh, Rgba, Sphere
 
         if isinstance(shape, Box):
-            src = vtk.vtkCubeSource()
-            src.SetXLength(shape.width())
-            src.SetYLength(shape.depth())
-            src.SetZLength(shape.height())
+            src = vtk.vtkTrivialProducer()
+            src.SetOutput(box_polydata((shape.width(), shape.depth(), shape.height())))
         elif isinstance(shape, Cylinder):
             cyl = vtk.vtkCylinderSource()
             cyl.SetHeight(shape.length())
@@ -302,11 +340,14 @@ class VtkCamera:
             actor.GetUserMatrix().DeepCopy(query.GetPoseInWorld(gid).GetAsMatrix4().ravel())
             actor.Modified()
         X_WC = self.world.plant.EvalBodyPoseInWorld(self.pctx, self.body) @ self.X_BC
-        R, p = X_WC.rotation().matrix(), X_WC.translation()
+        # as RenderEngineVtk poses it (the same arithmetic, so the same pixels along an edge that
+        # passes close to a pixel's centre): at the origin looking along +z with y down, then X_WC
         cam = self.camera
-        cam.SetPosition(*p)
-        cam.SetFocalPoint(*(p + R[:, 2]))
-        cam.SetViewUp(*(-R[:, 1]))
+        cam.SetPosition(0.0, 0.0, 0.0)
+        cam.SetFocalPoint(0.0, 0.0, 1.0)
+        cam.SetViewUp(0.0, -1.0, 0.0)
+        self._X_WC.SetMatrix(X_WC.GetAsMatrix4().ravel())
+        cam.ApplyTransform(self._X_WC)
         self.window.Render()
         self.grab.Modified()
         self.grab.Update()
