@@ -15,14 +15,19 @@ then runs each control period k (t = k * 20 ms) as one handshake:
      here, before the clock at t (nothing overlaps the render).
   2. publish `state/truth` (at its rate) and `sim/clock` (stamp t): the gait ticks at t with the
      last command it has, publishes `gait/joints` and `state/odometry` stamped t.
-  3. wait for `gait/joints` stamped t, apply them to the simulated servos and step the physics
-     to t + 20 ms;
+  3. wait for `gait/joints` stamped t, apply them to the simulated servos and start the physics
+     to t + 20 ms (on the sim's physics thread: SimRobot.advance_async);
   4. meanwhile the planner answers odometry(t) with a `planner/cmd` (stamped t; it answers
      every odometry message) and the dynamics check answers the joints with a
      `dynamics/verdict` (its joints_seq): wait for both. All the answers are in before the
      next clock, so the gait's tick at t + 20 ms sees exactly this command and this verdict,
      and the planner's answer to odometry(t + L 20 ms) the detection of the frame of t,
      whatever the machine's load.
+  5. publish the clock of t + 20 ms at once, while the physics still steps to it: the services
+     never see the physics (only the frame capture and the truth need it, and both wait for
+     it), so the gait's tick at t + 20 ms overlaps the plant's steps. Then wait for the physics
+     and score the period. (With L = 0 the clock of a period with a frame waits for its frame,
+     as in 1.)
 
 The camera's latency is a real camera's (exposure, readout and transfer take tens of
 milliseconds): the planner places each sighting with its pose at the frame's stamp, not at
@@ -160,6 +165,7 @@ class LockstepMaster:
         self._first = True
         self._latency_periods = cfg.camera_latency_periods
         self._pending: tuple[int, int, float] | None = None     # a captured frame: (delivery period, seq, stamp)
+        self._clock_sent: tuple[int, bytes, int] | None = None  # the clock sent ahead: (period, payload, cmd seq then)
 
     def _on_oversize(self, key: str, n: int) -> None:
         with self._oversize_lock:
@@ -261,7 +267,9 @@ class LockstepMaster:
     def t(self) -> float:
         return self.k * self.cfg.control_period_s
 
-    def step(self) -> None:
+    def step(self, *, ahead: bool = True) -> None:
+        """Run control period k (see the module docstring). `ahead=False`: the last period of a
+        run, whose next clock is not sent (no service ticks past the run's end)."""
         cfg, keys, sim = self.cfg, self.keys, self.sim
         t = self.t
         ls = cfg.lockstep
@@ -277,10 +285,11 @@ class LockstepMaster:
         if self.k % cfg.controls_per_truth == 0:
             self.truth_seq += 1
             self.bus.publish(keys.state_truth, truth_message(truth_t, t, self.truth_seq, sim.meas.contact_events))
-        cmd_before = self.last_cmd.seq if self.last_cmd is not None else 0
-        clock = Clock(stamp=t, seq=self.k, step=self.k, dt_s=cfg.control_period_s)
-        clock_payload = _encode(clock)
-        self.bus.put(keys.sim_clock, clock_payload)
+        if self._clock_sent is not None and self._clock_sent[0] == self.k:
+            _k, clock_payload, cmd_before = self._clock_sent          # sent at the end of the last step
+        else:
+            cmd_before, clock_payload = self._send_clock(self.k)
+        self._clock_sent = None
         # 3. the gait's answer; 4. the physics, while the planner and the dynamics check answer
         #    (they run on the other core; the next clock still waits for both)
         resend_clock = lambda: self.bus.put(keys.sim_clock, clock_payload)  # noqa: E731
@@ -289,7 +298,7 @@ class LockstepMaster:
         joints = self.last_joints
         t0 = time.perf_counter()
         sim.set_targets(joints.q_rad, joints.qd_radps)
-        sim.advance()
+        sim.advance_async()
         self.stats.waits["physics"] += time.perf_counter() - t0
         if ls.wait_planner:
             self._wait(lambda: self.last_cmd is not None and self.last_cmd.stamp >= t - STAMP_TOL_S,
@@ -302,11 +311,30 @@ class LockstepMaster:
             log.warning("lockstep: gait used command %d at t=%.3f s, expected %d", joints.cmd_seq, t, cmd_before)
         if self._pending is not None and self._pending[0] == self.k + 1:
             self._deliver()                      # the frame is due before the next clock
+        # 5. the next clock, while the physics steps to it (with L = 0 a period with a frame
+        #    sends its clock after the frame, in step 1)
+        nxt = self.k + 1
+        frame_first = (self._latency_periods == 0 and cfg.camera and cfg.controls_per_frame
+                       and nxt % cfg.controls_per_frame == 0)
+        if ahead and not frame_first:
+            cmd_next, payload_next = self._send_clock(nxt)
+            self._clock_sent = (nxt, payload_next, cmd_next)
+        t0 = time.perf_counter()
+        sim.settle()
+        self.stats.waits["physics"] += time.perf_counter() - t0
         self._first = False
         if self.on_period is not None:
             self.on_period(t, truth_t)
         self.k += 1
         self.stats.steps += 1
+
+    def _send_clock(self, k: int) -> tuple[int, bytes]:
+        """Publish the clock of period k; returns (the last planner/cmd seq then, its payload)."""
+        cmd_before = self.last_cmd.seq if self.last_cmd is not None else 0
+        cfg = self.cfg
+        payload = _encode(Clock(stamp=k * cfg.control_period_s, seq=k, step=k, dt_s=cfg.control_period_s))
+        self.bus.put(self.keys.sim_clock, payload)
+        return cmd_before, payload
 
     def _deliver(self) -> None:
         """Publish the captured frame (stamped at its capture) and wait for its detection."""

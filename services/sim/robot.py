@@ -20,7 +20,10 @@ RenderEngineVtk, the camera file's geometry) and the servos of `cfg.servo`:
 
 `advance()` runs one control period (the gait's 20 ms) and updates the run's measurements: peak
 |tau| / stall per joint, robot-obstacle contact events and the least robot-obstacle distance,
-and whether the robot fell.
+and whether the robot fell. `advance_async()` runs the same period on the physics thread and
+returns at once (the lockstep master has the services answer meanwhile); `settle()` waits for
+it, and every method that reads or changes the state (`truth`, `capture`, `joint_state`,
+`set_targets`, `advance`, the time `t`) settles first, so none ever sees a period half stepped.
 
 The scenario's `[variation]` (shared.scenario.Variation) is simulated here and nowhere else:
 foot friction, leg link masses and a payload, the servos' supply (stall torque and no-load speed,
@@ -37,6 +40,8 @@ from __future__ import annotations
 
 import collections
 import math
+import threading
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -139,6 +144,9 @@ class SimRobot:
                                                      mu_foot_floor=mu_foot_floor,
                                                      renderer=cfg.camera_renderer))
         self._capturing = False
+        self._physics: ThreadPoolExecutor | None = None      # advance_async's thread (started on first use)
+        self._period: Future | None = None                   # the period it is stepping
+        self._physics_ident: int | None = None               # that thread's id while it steps
         try:
             self._build(scenario, cfg, camera_file, robot, mu_foot_floor)
             if self._camera is not None:
@@ -235,12 +243,14 @@ class SimRobot:
     # ------------------------------------------------------------------ time and commands
     @property
     def t(self) -> float:
+        self.settle()
         return float(self.context.get_time())
 
     def set_targets(self, q_rad: np.ndarray, qd_radps: np.ndarray | None = None) -> None:
         """The servos' new targets (a gait/joints message), from now on; with the scenario's
         `variation.servo_latency_s` (in whole control periods, one call a period), the targets
         given that many calls ago, and the servos keep their last ones until then."""
+        self.settle()
         if self._servo_delay:
             self._delayed.append((q_rad, qd_radps))
             if len(self._delayed) <= self._servo_delay:
@@ -266,10 +276,38 @@ class SimRobot:
     # ------------------------------------------------------------------ stepping
     def advance(self) -> None:
         """One control period: the servos track the reference for cfg.steps_per_control steps."""
+        self.settle()
+        self._step_period()
+
+    def advance_async(self) -> None:
+        """Start one control period (`advance()`) on the physics thread and return; `settle()`
+        waits for it (pydrake lets go of Python's lock while the plant steps)."""
+        self.settle()
+        if self._physics is None:
+            self._physics = ThreadPoolExecutor(max_workers=1, thread_name_prefix="physics")
+        self._period = self._physics.submit(self._step_period)
+
+    def settle(self) -> None:
+        """Wait for the period `advance_async()` started (re-raising what it raised); at once
+        when none is running, or when called from the physics thread itself (an on_step hook)."""
+        period = self._period
+        if period is None or self._physics_ident == threading.get_ident():
+            return
+        self._period = None
+        period.result()
+
+    def _step_period(self) -> None:
+        self._physics_ident = threading.get_ident()
+        try:
+            self._stepping()
+        finally:
+            self._physics_ident = None
+
+    def _stepping(self) -> None:
         cfg = self.cfg
         dt = cfg.time_step_s
         sc = cfg.servo
-        t = self.t
+        t = float(self.context.get_time())
         peak = self.meas.peak_torque_ratio
         self.period_peak = period = np.zeros(N_JOINTS)   # peak |tau| / stall of this period, per joint
         for _ in range(cfg.steps_per_control):
@@ -347,6 +385,7 @@ class SimRobot:
         """The true state: pose (x, y, z, roll, pitch, yaw) and twist in W, feet in W (6, 3)."""
         from pydrake.math import RollPitchYaw
 
+        self.settle()
         X = self.plant.EvalBodyPoseInWorld(self.pctx, self._body)
         V = self.plant.EvalBodySpatialVelocityInWorld(self.pctx, self._body)
         rpy = RollPitchYaw(X.rotation()).vector()
@@ -358,6 +397,7 @@ class SimRobot:
                 "p_WF_W": feet}
 
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
+        self.settle()
         x = self.plant.GetPositions(self.pctx)
         v = self.plant.GetVelocities(self.pctx)
         return x[self.qi].copy(), v[self.vi].copy()
@@ -374,6 +414,7 @@ class SimRobot:
             raise RuntimeError("the camera is off (SimConfig.camera = false)")
         if self._capturing:
             raise RuntimeError("capture(): the previous frame was not taken with frame()")
+        self.settle()
         self._camera.submit(self.plant.GetPositions(self.pctx))
         self._capturing = True
 
@@ -390,7 +431,14 @@ class SimRobot:
         return self.frame()
 
     def close(self) -> None:
-        """Stop the camera process. The SimRobot can still step, but no longer render."""
+        """Stop the camera process (after the period in progress, if any). The SimRobot can still
+        step, but no longer render."""
+        if self._physics is not None:
+            try:
+                self.settle()
+            finally:
+                self._physics.shutdown(wait=True)
+                self._physics = None
         if self._camera is not None:
             self._camera.close()
             self._camera = None

@@ -200,7 +200,7 @@ def run_closed_loop(opts: RunOptions, *, progress=None) -> dict:
         next_progress = opts.progress_every_s
         end_at = scenario.duration_s
         while master.t < end_at - 1e-9:
-            master.step()
+            master.step(ahead=master.t + cfg.control_period_s < end_at - 1e-9)
             t = master.t
             if state["goal_at"] is not None:
                 end_at = min(end_at, state["goal_at"] + cfg.end_after_goal_s)

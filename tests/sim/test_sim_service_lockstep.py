@@ -205,3 +205,60 @@ def test_a_captured_frame_is_the_state_at_the_capture_not_at_its_delivery():
     late = run(capture_at=3, take_at=8)
     assert np.array_equal(late, run(capture_at=3, take_at=3))
     assert not np.array_equal(late, run(capture_at=8, take_at=8))
+
+
+def test_the_next_clock_goes_out_while_the_physics_steps_and_step_returns_it_settled():
+    """Step k sends the clock of k + 1 once every answer of k is in (the gait's next tick overlaps
+    the plant's steps); step() still returns with the physics at t + 20 ms. The last step of a run
+    (ahead=False) sends no clock past the run's end."""
+    master, sim, stand_ins = make_with_stand_ins()
+    master.step()
+    assert [(w, round(s, 3)) for w, s in stand_ins.log] == [("clock", 0.0), ("clock", 0.02)]
+    assert sim.t == pytest.approx(0.02)
+    master.step(ahead=False)
+    assert [round(s, 3) for _w, s in stand_ins.log] == [0.0, 0.02]
+    assert sim.t == pytest.approx(0.04) and master.stats.violations == 0
+    master.step()                              # a clock not sent ahead is sent by its own step
+    assert [round(s, 3) for _w, s in stand_ins.log] == [0.0, 0.02, 0.04, 0.06]
+
+
+def test_the_physics_on_its_thread_gives_the_states_of_stepping_in_order():
+    """Twenty lockstep periods (each period's physics overlapping the next clock) end in the same
+    state, to the bit, as a SimRobot stepped by hand with the same targets."""
+    master, sim = make()
+    for _ in range(20):
+        master.step()
+    scn = Scenario(name="t", duration_s=5.0, robot=RobotStart(), goal=Goal(position=(1.0, 0.0)))
+    by_hand = SimRobot(scn, SimConfig(camera=False))
+    for _ in range(20):
+        by_hand.set_targets(Q0, np.zeros(18))
+        by_hand.advance()
+    a, b = sim.truth(), by_hand.truth()
+    assert by_hand.t == pytest.approx(sim.t)
+    for key in ("pose", "twist", "p_WF_W"):
+        assert np.array_equal(a[key], b[key]), key
+
+
+def test_with_no_camera_latency_a_frame_still_goes_out_before_the_clock_of_its_period():
+    master, sim, stand_ins = make_with_stand_ins(camera=True, latency_s=0.0)
+    for _ in range(7):
+        master.step()
+    log = [(what, round(stamp, 3)) for what, stamp in stand_ins.log]
+    assert log[:2] == [("image", 0.0), ("clock", 0.0)]
+    i = log.index(("image", 0.1))
+    assert log[i - 1] == ("clock", 0.08) and log[i + 1] == ("clock", 0.1)
+    sim.close()
+
+
+def test_a_fault_of_the_physics_thread_is_raised_where_the_period_is_waited_for():
+    scn = Scenario(name="t", duration_s=5.0, robot=RobotStart(), goal=Goal(position=(1.0, 0.0)))
+    sim = SimRobot(scn, SimConfig(camera=False))
+    sim.on_step = lambda _sim, _tau: (_ for _ in ()).throw(FloatingPointError("a NaN in the step"))
+    sim.set_targets(Q0, np.zeros(18))
+    sim.advance_async()
+    with pytest.raises(FloatingPointError, match="a NaN in the step"):
+        sim.truth()
+    sim.on_step = None
+    sim.advance_async()                        # the next period runs (the failed one is not waited for twice)
+    sim.settle()
+    sim.close()
