@@ -8,8 +8,9 @@ and its pose on the body is `shared.camera.camera_pose_in_body` (X_BC). A point 
 camera frame (x right, y down, z forward) lands at u = cx + f X / Z, v = cy + f Y / Z.
 
 `color_image(sensor, diagram_context)` renders and returns the frame as an (H, W, 3) uint8
-array (RGB; `bgr=True` for OpenCV order). One 640 x 480 frame takes about 20 ms on one core
-here (`python -m drake_model.camera --bench`).
+array (RGB; `bgr=True` for OpenCV order). `python -m drake_model.camera --bench` times a
+640 x 480 frame, and drake_model.vtk_camera's frame of the same scene beside it (the closed
+loop's camera: the same pipeline drawn by VTK, its FXAA pass on the CPU).
 """
 
 from __future__ import annotations
