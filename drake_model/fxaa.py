@@ -2,20 +2,22 @@
 
 RenderEngineVtk ends every colour frame with VTK's FXAA pass (vtkOpenGLFXAAPass, its default
 options). On a CPU renderer that pass costs more than drawing the frame: it runs its whole
-shader for every pixel. `fxaa` computes the same result with numpy, and does the work of the
+shader for every pixel. `fxaa` computes the same result with numpy and OpenCV, and does the work of the
 shader's early exit only once: most pixels have too little contrast around them and are left
 as they are, so only the pixels along edges (a few thousand of 307,200) are searched.
 
 For each pixel C with its neighbours N, S, W, E (rows are the image's rows bottom-up, as OpenGL
-stores them: N is the row below in the picture) and luminance L = 0.299 R + 0.587 G + 0.114 B:
+stores them: N is the row below in the picture) and luminance L = 0.299 R + 0.587 G + 0.114 B
+(the shader's weights, OpenCV's RGB -> grey):
 
 1. early exit: left unchanged when max(L) - min(L) over C, N, S, W, E is below
    max(hard_contrast, relative_contrast * max(L));
 2. sub-pixel blend: b = min(subpixel_blend_limit, max(0, |mean(L_NSWE) - L_C| / range -
    subpixel_contrast) / (1 - subpixel_contrast)), towards the mean colour of the 3 x 3
    neighbourhood;
-3. edge direction: the 3 x 3 second differences across rows against across columns (weights
-   1 2 1 / 2 4 2) say whether the edge runs along the row or along the column; HC is the
+3. edge direction: the 3 x 3 second differences across rows against across columns (kernel
+   1 -2 1 / 2 -4 2 / 1 -2 1 and its transpose) say whether the edge runs along the row or
+   along the column; HC is the
    neighbour across the edge with the larger contrast to C (N or W on a tie);
 4. endpoint search, up to `endpoint_search` pixels each way along the edge, on C's line and on
    HC's line (texel centres, clamped to the image): an end is where a sample of C's line is
@@ -24,8 +26,9 @@ stores them: N is the row below in the picture) and luminance L = 0.299 R + 0.58
    resampled `0.5 - d_near / (d_N + d_P)` of a pixel towards HC (linear interpolation);
 6. the result is mix(edge sample, 3 x 3 mean, b), rounded to 8 bits.
 
-Measured against RenderEngineVtk's frames (tests/sim/test_vtk_camera.py): the same to a grey
-level or two, the difference of the GPU's 8-bit interpolation weights.
+Measured against RenderEngineVtk's frames (tests/sim/test_vtk_camera.py): the same within a
+grey level or two (the GPU's rounding), and a handful of pixels more where one of the shader's
+comparisons is a near tie and goes the other way.
 """
 
 from __future__ import annotations
@@ -33,9 +36,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-LUMA = np.array([0.299, 0.587, 0.114], dtype=np.float32)
-
 
 @dataclass(frozen=True)
 class FxaaOptions:
