@@ -247,8 +247,6 @@ class VtkCamera:
         query = world.scene_graph.get_query_output_port().Eval(self.sg_ctx)
         for gid in inspector.GetAllGeometryIds(Role.kPerception):
             actor = self._actor(inspector.GetShape(gid), inspector.GetPerceptionProperties(gid))
-            if actor is None:
-                continue
             actor.SetUserMatrix(_vtk_matrix(query.GetPoseInWorld(gid).GetAsMatrix4()))
             ren.AddActor(actor)
             if inspector.GetFrameId(gid) != world_frame:
@@ -267,7 +265,8 @@ class VtkCamera:
         self.renderer.SetPass(self._fxaa_pass if on else self._camera_pass)
 
     def _actor(self, shape, props):
-        """The colour actor of one shape, as RenderEngineVtk makes it (None: a shape it ignores)."""
+        """The colour actor of one shape, as RenderEngineVtk makes it (ValueError: a shape this
+        camera does not draw)."""
         import vtk
         from pydrake.geometry import Box, Cylinder, HalfSpace, Mesh, Rgba, Sphere
 
@@ -308,7 +307,8 @@ class VtkCamera:
                 scaled.SetTransform(scale)
                 src = scaled
         else:
-            return None
+            raise ValueError(f"VtkCamera draws boxes, cylinders, spheres, half-spaces and OBJ meshes, not "
+                             f"{type(shape).__name__} {shape}: render with --set camera_renderer=drake")
         mapper = vtk.vtkOpenGLPolyDataMapper()
         mapper.SetInputConnection(src.GetOutputPort())
         actor = vtk.vtkActor()

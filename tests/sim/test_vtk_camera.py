@@ -165,3 +165,10 @@ def test_projection_matrix_is_the_pinhole_model(size):
         assert h - v_up == pytest.approx(cy + f * y / z)
         if z in (NEAR_M, FAR_M):
             assert ndc[2] == pytest.approx(-1.0 if z == NEAR_M else 1.0)
+
+
+def test_a_shape_it_does_not_draw_is_an_error_naming_it_and_the_way_out():
+    from pydrake.geometry import Capsule, PerceptionProperties
+
+    with pytest.raises(ValueError, match=r"not Capsule.*camera_renderer=drake"):
+        VtkCamera._actor(object(), Capsule(0.05, 0.2), PerceptionProperties())
