@@ -71,9 +71,7 @@ def projection_matrix(width: int, height: int, fx: float, fy: float, cx: float, 
 def _vtk_matrix(T: np.ndarray):
     import vtk
     m = vtk.vtkMatrix4x4()
-    for i in range(4):
-        for j in range(4):
-            m.SetElement(i, j, float(T[i, j]))
+    m.DeepCopy(np.asarray(T, dtype=float).ravel())     # row-major, as vtkMatrix4x4 stores it
     return m
 
 
@@ -166,7 +164,6 @@ class VtkCamera:
         from pydrake.math import RigidTransform, RotationMatrix
 
         self.world = world
-        self.ctx = diagram_context
         cfg = default_camera() if camera is None else camera
         params = renderer_params(world.scenario) if params is None else params
         m = CameraModel(cfg)
@@ -257,7 +254,6 @@ class VtkCamera:
         if mode not in FXAA_MODES:
             raise ValueError(f"VtkCamera: fxaa must be one of {list(FXAA_MODES)}, not {mode!r}")
         self.fxaa = mode
-        self._candidates = 0                           # FXAA candidates of the last frame ("auto")
         self._pass_fxaa(mode == "vtk")
 
     def _pass_fxaa(self, on: bool) -> None:
@@ -355,9 +351,8 @@ class VtkCamera:
         rgb = cv2.cvtColor(rgba, cv2.COLOR_RGBA2BGR if bgr else cv2.COLOR_RGBA2RGB)
         if self.fxaa in ("cpu", "auto"):
             mask = fxaa_candidates(rgb, bgr=bgr)
-            self._candidates = cv2.countNonZero(mask)
             if not self._vtk_fxaa:
                 rgb = cpu_fxaa(rgb, bgr=bgr, mask=mask)     # on the whole window, as the pass would be
-            if self.fxaa == "auto":             # the next frame's
-                self._pass_fxaa(self._candidates > AUTO_CPU_MAX_CANDIDATES)
+            if self.fxaa == "auto":             # the next frame's, by this one's edge pixels
+                self._pass_fxaa(cv2.countNonZero(mask) > AUTO_CPU_MAX_CANDIDATES)
         return np.ascontiguousarray(rgb[self.height - 1::-1, :self.width])    # OpenGL's rows run bottom-up
