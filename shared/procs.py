@@ -61,6 +61,18 @@ except (OSError, AttributeError):
 _SIGTERM = int(signal.SIGTERM)
 
 
+def wait_until(stop: threading.Event, poll_s: float = 0.5) -> None:
+    """Block until `stop` is set (by a signal handler), waking every `poll_s` seconds.
+
+    A process-directed signal may be handed by the kernel to any thread that does not block
+    it: to a Zenoh or reader thread, the C-level handler only marks it pending, and Python
+    runs the handler in the main thread when that thread next runs. An untimed wait there
+    would never return (a router orphaned in a sweep waited so until killed by hand); the
+    slices bound the delay to `poll_s`."""
+    while not stop.wait(poll_s):
+        pass
+
+
 def die_with_parent() -> Callable[[], None]:
     """A preexec_fn (make it just before the Popen it is for): SIGTERM this child when its
     parent dies (Linux; strictly, when the thread that started it ends, so start it from a

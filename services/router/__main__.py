@@ -17,6 +17,7 @@ import threading
 
 from shared.bus import DEFAULT_TLS_DIR, DEPLOY_DIR, TLS_DIR_ENV, ZenohOptions, flatten_endpoints, zenoh_config
 from shared.config import ConfigError
+from shared.procs import wait_until
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -56,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(sig, lambda *_: stop.set())
     listen = args.listen or flatten_endpoints(json.loads(conf.get_json("listen/endpoints") or "[]"))
     print(f"hexapod router: listening on {', '.join(listen)} (zid {session.zid()})", flush=True)
-    stop.wait()
+    wait_until(stop)
     session.close()
     return 0
 

@@ -48,6 +48,8 @@ import tty
 from dataclasses import dataclass, field
 from typing import Callable
 
+from shared.procs import wait_until
+
 # error register bits (user's guide, "Errors")
 ERR_SIGNAL, ERR_OVERRUN, ERR_RX_FULL, ERR_CRC, ERR_PROTOCOL, ERR_TIMEOUT = 0, 1, 2, 3, 4, 5
 ERROR_NAMES = {0: "serial_signal", 1: "serial_overrun", 2: "serial_rx_buffer_full", 3: "serial_crc",
@@ -633,7 +635,7 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(sig, lambda *_: stop.set())
     server.start()
     try:
-        stop.wait()
+        wait_until(stop)
     finally:
         server.stop()
         if log_fh is not None:

@@ -121,6 +121,16 @@ class _Renderer:
         return np.ascontiguousarray(img)
 
 
+def _tell(conn: Connection, what: tuple) -> bool:
+    """Send `what` to the sim; False when the sim is gone (stopped while this process was
+    building or rendering: its end of the socket closed), which ends this process quietly."""
+    try:
+        conn.send(what)
+    except OSError:
+        return False
+    return True
+
+
 def _serve(conn: Connection) -> None:
     """The camera process: take the RenderScene, build, say "ready" with the frame's shape, then
     render every q received until None (or the connection closes). Each frame goes back as
@@ -131,9 +141,10 @@ def _serve(conn: Connection) -> None:
         # the first render builds VTK's pipeline; it draws no noise, so frame 1 gets the first draw
         shape = renderer.render(renderer.plant.GetPositions(renderer.pctx), effects=False).shape
     except BaseException:  # noqa: BLE001 - anything that stops the build is reported to the parent
-        conn.send(("error", traceback.format_exc()))
+        _tell(conn, ("error", traceback.format_exc()))
         return
-    conn.send(("ready", shape))
+    if not _tell(conn, ("ready", shape)):
+        return
     while True:
         try:
             q = conn.recv()
@@ -145,7 +156,7 @@ def _serve(conn: Connection) -> None:
             t0 = time.perf_counter()
             img = renderer.render(q)
         except BaseException:  # noqa: BLE001 - reported to the parent, which raises it
-            conn.send(("error", traceback.format_exc()))
+            _tell(conn, ("error", traceback.format_exc()))
             return
         try:
             conn.send(("frame", time.perf_counter() - t0))

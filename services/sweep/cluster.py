@@ -33,7 +33,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from services.sweep.runner import Job, Live, RunSettings, finish, progress, run_one
+from services.sweep.runner import STOP_GRACE_S, Job, Live, RunSettings, finish, progress, run_one
 
 INSTALL_HINT = "pip install '.[cluster]'"
 
@@ -171,18 +171,46 @@ def probe(address: str, timeout_s: float = 5.0) -> None:
                            f"start one with `ray start --head {start}`") from None
 
 
-def connect(address: str):
-    """ray, connected to the cluster at `address`; ClusterError (one line) when it cannot be."""
+CONNECT_TRIES = 3          # a head's Ray Client server that failed to start this client's server
+
+
+def _reason(exc: BaseException) -> str:
+    """One line: what the exception says, with the cause a server sends after its own header
+    (Ray Client's "Initialization failure from server:" is followed by the server's traceback,
+    whose last line names what failed)."""
+    lines = [ln.strip() for ln in str(exc).strip().splitlines() if ln.strip()]
+    if not lines:
+        return type(exc).__name__
+    return lines[0] if len(lines) == 1 else f"{lines[0]} {lines[-1]}"
+
+
+def connect(address: str, say=None, tries: int = CONNECT_TRIES, pause_s: float = 3.0):
+    """ray, connected to the cluster at `address`; ClusterError (one line) when it cannot be.
+
+    Through Ray Client the head's client server starts a server process for each client; on a
+    loaded head that start can fail once (ConnectionAbortedError, "Initialization failure from
+    server"), and a new connection is a new start: tried `tries` times in all, `pause_s` more
+    between each, each retry said on `say`."""
     ray = import_ray()
     probe(address)
     on_term = signal.getsignal(signal.SIGTERM)
     try:
-        ray.init(address=address, logging_level=logging.WARNING, log_to_driver=False)
+        for attempt in range(1, tries + 1):
+            try:
+                ray.init(address=address, logging_level=logging.WARNING, log_to_driver=False)
+                break
+            except ConnectionAbortedError as exc:     # the server's start for this client failed
+                if attempt == tries:
+                    raise ClusterError(f"--ray {address}: cannot join the cluster after {tries} tries: "
+                                       f"{_reason(exc)} (the head's logs: ray_client_server*.err)") from None
+                if say is not None:
+                    say(f"sweep: --ray {address}: the head could not start a client server for this "
+                        f"sweep ({_reason(exc)}); trying again ({attempt + 1} of {tries})")
+                time.sleep(pause_s * attempt)
     except ImportError as exc:                    # ray:// without Ray's client part (grpcio)
         raise ClusterError(f"--ray {address}: Ray's client is not installed ({exc}): {INSTALL_HINT}") from None
     except (ConnectionError, RuntimeError, ValueError, TimeoutError) as exc:
-        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
-        raise ClusterError(f"--ray {address}: cannot join the cluster: {first}") from None
+        raise ClusterError(f"--ray {address}: cannot join the cluster: {_reason(exc)}") from None
     finally:
         # Ray's core worker takes SIGTERM over (it would end the process at once): the sweep's own
         # handler again, so a stopped sweep cancels its tasks and says so
@@ -199,7 +227,7 @@ def sweep_ray(jobs: list[Job], args, out: Path, say=None) -> dict:
     """Run the jobs as Ray tasks on the cluster at args.ray; returns the summary."""
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")    # a sweep sends nothing anywhere but its cluster
     packed = [pack(j) for j in jobs]                         # a bad file stops us before the cluster is joined
-    ray = connect(args.ray)
+    ray = connect(args.ray, say)
     runs_dir = out / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
     try:
@@ -261,11 +289,12 @@ def _starving(ray, args, say, since: float | None) -> float | None:
 
 def _cancel(ray, pending: list) -> None:
     """Stop the tasks still running: a KeyboardInterrupt in each (its run stops its process
-    group), then, for what is still there after 20 s, its worker killed."""
+    group, giving the sim STOP_GRACE_S to stop its services), then, for what is still there
+    10 s after that, its worker killed."""
     for ref in pending:
         ray.cancel(ref)
     if not pending:
         return
-    _, still = ray.wait(pending, num_returns=len(pending), timeout=20.0)
+    _, still = ray.wait(pending, num_returns=len(pending), timeout=STOP_GRACE_S + 10.0)
     for ref in still:                               # only those not finished: a finished task is left alone
         ray.cancel(ref, force=True)

@@ -189,10 +189,16 @@ def _wait(proc: subprocess.Popen, deadline: float) -> str | None:
                 return None
 
 
+# a stopped `hexapod sim` stops its own services first (SIGTERM, 10 s grace each, then SIGKILL):
+# it gets longer than that before its group is killed, so that no service waits on its
+# parent-death signal alone
+STOP_GRACE_S = 30.0
+
+
 def _kill_group(proc: subprocess.Popen) -> None:
     try:
         os.killpg(proc.pid, signal.SIGTERM)
-        proc.wait(timeout=10)
+        proc.wait(timeout=STOP_GRACE_S)
     except subprocess.TimeoutExpired:
         os.killpg(proc.pid, signal.SIGKILL)
     except ProcessLookupError:

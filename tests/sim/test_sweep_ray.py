@@ -94,6 +94,12 @@ class LoopbackCluster:
                 time.sleep(0.3)
         raise AssertionError(f"the head's Ray Client server never answered on port {self.client_port}")
 
+    def client_server_logs(self) -> str:
+        """The tails of the head's Ray Client server logs (the proxy's and each client's server's):
+        why a client could not join."""
+        logs = sorted((self.temp / "session_latest" / "logs").glob("ray_client_server*"))
+        return "\n".join(f"--- {p.name}\n{p.read_text(errors='replace')[-1500:]}" for p in logs)
+
     def active_nodes(self) -> int:
         """Nodes the cluster counts as active now (`ray status`: the GCS's view, not processes)."""
         r = subprocess.run([RAY, "status", f"--address={self.address}"], capture_output=True, text=True,
@@ -358,7 +364,7 @@ def test_a_sweep_through_ray_client_from_a_machine_off_the_cluster(tmp_path, clu
     r = subprocess.run([sys.executable, "-m", "services.cli", "sweep", str(tmp_path / "c"), "--ray",
                         cluster.client_address, "--ray-cpus", "1", "--out", str(out), "--json"],
                        cwd=ROOT, capture_output=True, text=True, timeout=400, env=ENV)
-    assert r.returncode == 0, r.stderr[-3000:]
+    assert r.returncode == 0, (r.stderr[-3000:], cluster.client_server_logs())
     s = json.loads(r.stdout.strip().splitlines()[-1])
     assert (s["runs"], s["succeeded"], s["errors"]) == (1, 1, 0), s
     assert s["cluster"]["mode"] == "ray" and s["cluster"]["address"] == cluster.client_address

@@ -1,8 +1,13 @@
 """shared.procs.die_with_parent: a child started with it ends when its parent does, including a
-parent that died before the child could ask for the signal."""
+parent that died before the child could ask for the signal; and wait_until: a process whose
+SIGTERM lands on a thread other than its main one still stops."""
 
 from __future__ import annotations
 
+import ctypes
+import os
+import platform
+import signal
 import subprocess
 import sys
 import textwrap
@@ -11,10 +16,12 @@ from pathlib import Path
 
 import pytest
 
+from shared.procs import free_port
 from tests.conftest import ROOT
 
 linux_only = pytest.mark.skipif(not sys.platform.startswith("linux"),
-                                reason="PR_SET_PDEATHSIG is Linux's; elsewhere the hook does nothing")
+                                reason="PR_SET_PDEATHSIG and tgkill are Linux's; elsewhere the hook does nothing")
+SYS_TGKILL = {"x86_64": 234, "aarch64": 131}.get(platform.machine(), 234)   # the syscall's number
 
 
 def _alive(pid: int) -> bool:
@@ -69,3 +76,37 @@ def test_a_child_whose_parent_is_not_the_one_that_made_the_hook_ends_before_its_
         """)], cwd=ROOT, capture_output=True, text=True, timeout=20)
     assert r.returncode == 0, r.stderr
     assert r.stdout.split() == ["1", "0"]
+
+
+def _threads(pid: int) -> list[int]:
+    return sorted(int(t) for t in os.listdir(f"/proc/{pid}/task"))
+
+
+@linux_only
+@pytest.mark.parametrize("what", ["router", "emulator"])
+def test_a_sigterm_the_kernel_gives_to_another_thread_still_stops_the_process(what):
+    """A process-directed signal may land on any thread that does not block it (here sent to a
+    Zenoh or pty thread on purpose, with tgkill): the main thread still runs the handler and the
+    process stops cleanly (shared.procs.wait_until), where an untimed wait stayed asleep."""
+    if what == "router":
+        argv = ["-m", "services.router", "--listen", f"tcp/127.0.0.1:{free_port()}"]
+        ready = "listening on"
+    else:
+        argv = ["-m", "services.servo_bridge.emulator"]
+        ready = "maestro-emulator: pty"
+    proc = subprocess.Popen([sys.executable, *argv], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    try:
+        line = proc.stdout.readline()
+        assert ready in line, line
+        deadline = time.monotonic() + 20.0
+        while len(_threads(proc.pid)) < 2 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        other = next(t for t in _threads(proc.pid) if t != proc.pid)
+        libc = ctypes.CDLL(None, use_errno=True)
+        assert libc.syscall(SYS_TGKILL, proc.pid, other, signal.SIGTERM) == 0, ctypes.get_errno()
+        assert proc.wait(timeout=30) == 0
+    finally:
+        proc.kill()
+        proc.wait()
+        proc.stdout.close()
