@@ -231,12 +231,27 @@ def leg_gravity(q, g_L=None, params: LegParams | None = None) -> np.ndarray:
 
     With g_L = (0, 0, -g): g1 = 0, g2 = -g (m2 l2 c2 / 2 + m3 l2 c2 + m3 l3 c23 / 2),
     g3 = -g m3 l3 c23 / 2. A tilted or accelerating body passes its effective gravity in L.
+
+    Computed from the mass-weighted sums of `leg_com_jacobians`' entries (the links' reach rho_k
+    and height z_k and their derivatives): with R = sum m_k rho_k, D_j = sum m_k d rho_k / dq_j,
+    Z_j = sum m_k d z_k / dq_j and the horizontal gravity along and across the leg,
+    g1 = -R (c1 g_y - s1 g_x), g_j = -(D_j (c1 g_x + s1 g_y) + Z_j g_z) for j = 2, 3.
     """
     p = _params(params)
+    q = np.asarray(q, dtype=float)
     g_L = G_L_DEFAULT if g_L is None else np.asarray(g_L, dtype=float)
-    Jc = leg_com_jacobians(q, p)                                     # (..., 3, 3, 3)
-    m = np.array([p.m1, p.m2, p.m3])
-    return -np.einsum("k,...kij,...i->...j", m, Jc, np.broadcast_to(g_L, Jc.shape[:-3] + (3,)))
+    c1, s1 = np.cos(q[..., 0]), np.sin(q[..., 0])
+    c2, s2, _c3, _s3, c23, s23 = _trig(q)
+    k2 = (0.5 * p.m2 + p.m3) * p.l2                 # the femur's own half and the tibia it carries
+    k3 = 0.5 * p.m3 * p.l3
+    R = (0.5 * p.m1 + p.m2 + p.m3) * p.l1 + k2 * c2 + k3 * c23
+    gx, gy, gz = g_L[..., 0], g_L[..., 1], g_L[..., 2]
+    along = c1 * gx + s1 * gy                       # horizontal gravity along the leg's plane
+    out = np.empty(np.broadcast_shapes(q.shape, g_L.shape))
+    out[..., 0] = -R * (c1 * gy - s1 * gx)
+    out[..., 1] = (k2 * s2 + k3 * s23) * along + (k2 * c2 + k3 * c23) * gz
+    out[..., 2] = k3 * (s23 * along + c23 * gz)
+    return out
 
 
 def leg_inverse_dynamics(q, qd, qdd, g_L=None, f_L=None, params: LegParams | None = None) -> np.ndarray:
@@ -271,15 +286,17 @@ class RobotLoad:
 
 
 def robot_com_B(q18, robot: Robot | None = None) -> np.ndarray:
-    """Whole-robot centre of mass in B: body (at B's origin) plus every link (..., 3)."""
-    from shared.kinematics import feet_L_to_B
+    """Whole-robot centre of mass in B: body (at B's origin) plus every link (..., 3).
+
+    sum over legs l and links k of m_k (p_BL + R_BL p_ck) = sum_l R_BL (sum_k m_k p_ck)
+    + (m1 + m2 + m3) sum_l p_BL: one rotation per leg of its links' mass-weighted sum."""
     r = default_robot() if robot is None else robot
     p = LegParams.from_robot(r)
     q = np.asarray(q18, dtype=float).reshape(np.shape(q18)[:-1] + (N_LEGS, 3))
     pc_L = leg_com_positions(q, p)                                     # (..., 6, 3 links, 3)
-    pc_B = np.stack([feet_L_to_B(pc_L[..., k, :], r) for k in range(3)], axis=-2)
-    m = np.array([p.m1, p.m2, p.m3])
-    return np.einsum("k,...lki->...i", m, pc_B) / r.mass.total_kg
+    mc_L = p.m1 * pc_L[..., 0, :] + p.m2 * pc_L[..., 1, :] + p.m3 * pc_L[..., 2, :]    # (..., 6, 3)
+    legs_B = np.einsum("lij,...lj->...i", r.R_BL, mc_L) + (p.m1 + p.m2 + p.m3) * r.p_BL_B.sum(axis=0)
+    return legs_B / r.mass.total_kg
 
 
 def distribute_weight(p_BF_B, stance, com_B, force_B, moment_B=None, tangential_weight: float = 10.0):
@@ -305,16 +322,29 @@ def distribute_weight(p_BF_B, stance, com_B, force_B, moment_B=None, tangential_
     A[..., 3, :, 1], A[..., 3, :, 2] = -rz, ry
     A[..., 4, :, 0], A[..., 4, :, 2] = rz, -rx
     A[..., 5, :, 0], A[..., 5, :, 1] = -ry, rx
-    A = A * stance[..., None, :, None]
+    A *= stance[..., None, :, None]
     A = A.reshape(batch + (6, 3 * N_LEGS))
-    winv = np.tile([1.0 / tangential_weight, 1.0 / tangential_weight, 1.0], N_LEGS)   # W^-1 diagonal
-    AW = A * winv                                                      # A W^-1
-    G = np.einsum("...ik,...jk->...ij", AW, A)                          # A W^-1 A^T (..., 6, 6)
+    AW = A * _w_inverse(tangential_weight)                              # A W^-1
+    G = AW @ np.swapaxes(A, -1, -2)                                     # A W^-1 A^T (..., 6, 6)
     # pseudo-inverse solve (rank-deficient for < 3 feet): lambda = G^+ w, f = W^-1 A^T lambda
-    lam = np.einsum("...ij,...j->...i", np.linalg.pinv(G, rcond=1e-10, hermitian=True), w)
-    f = np.einsum("...ki,...k->...i", AW, lam).reshape(batch + (N_LEGS, 3))
-    resid = np.linalg.norm(np.einsum("...ij,...j->...i", A, f.reshape(batch + (3 * N_LEGS,))) - w, axis=-1)
-    return f, resid
+    # G is symmetric: G^+ from its eigenvectors, dropping eigenvalues up to 1e-10 of the largest
+    # (numpy's pinv(G, rcond=1e-10, hermitian=True), without its sorting and sign bookkeeping)
+    ev, V = np.linalg.eigh(G)
+    mag = np.abs(ev)
+    keep = mag > 1e-10 * mag.max(axis=-1, keepdims=True)
+    inv_ev = np.divide(1.0, ev, out=np.zeros_like(ev), where=keep)
+    lam = V @ ((inv_ev[..., None] * np.swapaxes(V, -1, -2)) @ w[..., None])      # (..., 6, 1)
+    f = np.swapaxes(AW, -1, -2) @ lam                                   # (..., 18, 1)
+    resid = np.linalg.norm((A @ f)[..., 0] - w, axis=-1)
+    return f.reshape(batch + (N_LEGS, 3)), resid
+
+
+@functools.lru_cache(maxsize=8)
+def _w_inverse(tangential_weight: float) -> np.ndarray:
+    """The diagonal of W^-1 for the 18 foot-force components (x, y tangential; z normal)."""
+    w = np.tile([1.0 / tangential_weight, 1.0 / tangential_weight, 1.0], N_LEGS)
+    w.setflags(write=False)
+    return w
 
 
 def robot_joint_torques(q18, qd18=None, qdd18=None, stance=None, robot: Robot | None = None, *,

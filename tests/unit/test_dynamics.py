@@ -269,3 +269,38 @@ def test_foot_force_enters_as_minus_j_transpose_f():
     J = np.stack([(leg_fk(q + h * e, ROBOT.leg) - leg_fk(q - h * e, ROBOT.leg)) / (2 * h) for e in np.eye(3)], axis=-1)
     diff = leg_inverse_dynamics(q, np.zeros(3), np.zeros(3), f_L=f, params=P) - leg_gravity(q, params=P)
     np.testing.assert_allclose(diff, -J.T @ f, atol=1e-8)
+
+
+def test_gravity_and_com_closed_forms_equal_their_definitions_for_any_gravity():
+    """leg_gravity is -sum_k m_k J_ck^T g_L (leg_com_jacobians) and robot_com_B the mass-weighted
+    mean of every link's centre in B, for tilted and accelerating gravity and a batch of poses."""
+    from shared.dynamics import leg_com_jacobians
+    from shared.kinematics import feet_L_to_B
+
+    rng = np.random.default_rng(11)
+    q = rng.uniform(-1.5, 1.5, (7, 6, 3))
+    g_L = rng.normal(0.0, 6.0, (7, 6, 3))
+    m = np.array([P.m1, P.m2, P.m3])
+    want = -np.einsum("k,...kij,...i->...j", m, leg_com_jacobians(q, P), g_L)
+    np.testing.assert_allclose(leg_gravity(q, g_L, P), want, rtol=1e-12, atol=1e-12)
+    pc_B = np.stack([feet_L_to_B(leg_com_positions(q, P)[..., k, :], ROBOT) for k in range(3)], axis=-2)
+    com = np.einsum("k,...lki->...i", m, pc_B) / M_TOTAL
+    np.testing.assert_allclose(robot_com_B(q.reshape(7, 18), ROBOT), com, rtol=1e-12, atol=1e-15)
+
+
+def test_force_distribution_on_two_feet_is_the_least_norm_one_with_a_residual():
+    """Two feet cannot balance a moment about the line through them: the pseudo-inverse keeps
+    the eigen-directions it can supply (the same f as a least-squares solve) and says what is left."""
+    p = ROBOT.neutral_feet_B.copy()
+    stance = np.array([1, 0, 0, 1, 0, 0], bool)
+    com = np.array([0.01, 0.02, 0.0])
+    F = np.array([0.0, 0.0, 19.6])
+    f, resid = distribute_weight(p, stance, com, F, tangential_weight=1.0)
+    A = np.zeros((6, 6))
+    for j, i in enumerate(np.flatnonzero(stance)):
+        A[:3, 3 * j:3 * j + 3] = np.eye(3)
+        rx, ry, rz = p[i] - com
+        A[3:, 3 * j:3 * j + 3] = [[0, -rz, ry], [rz, 0, -rx], [-ry, rx, 0]]
+    x = np.linalg.lstsq(A, np.concatenate([F, np.zeros(3)]), rcond=None)[0]
+    np.testing.assert_allclose(f[stance].ravel(), x, atol=1e-9)
+    assert resid > 0.1 and np.all(f[~stance] == 0)
