@@ -61,6 +61,22 @@ except (OSError, AttributeError):
 _SIGTERM = int(signal.SIGTERM)
 
 
+def stop_on_signals(on_signal: Callable[[int], None] | None = None) -> threading.Event:
+    """An Event that SIGINT and SIGTERM set (call from the main thread): a command's whole
+    shutdown path. `on_signal(signum)` runs first, in the main thread (a log line, say). Wait
+    on the event with `wait_until`, not with an untimed `Event.wait()`."""
+    stop = threading.Event()
+
+    def handler(signum, _frame) -> None:
+        if on_signal is not None:
+            on_signal(signum)
+        stop.set()
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, handler)
+    return stop
+
+
 def wait_until(stop: threading.Event, poll_s: float = 0.5) -> None:
     """Block until `stop` is set (by a signal handler), waking every `poll_s` seconds.
 

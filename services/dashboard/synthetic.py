@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import signal
 import sys
 import threading
 import time
@@ -31,6 +30,7 @@ from shared.keys import DEFAULT_ROBOT_ID, SERVICES, TOPICS, Keys
 from shared.kinematics import body_ik, feet_B_to_W
 from shared.messages import (CameraImage, DynamicsVerdict, EStop, GaitFeet, GaitJoints, ObstacleDetection, Odometry,
                              PlannerCmd, PlannerPath, ServoStatus, TeleopCmd, Truth, VisionDebug)
+from shared.procs import stop_on_signals
 from shared.robot import TRIPOD_A, default_robot
 
 TICK_HZ = 50.0
@@ -192,9 +192,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     keys = Keys(args.robot_id)
     bus = ZenohBus.open(ZenohOptions.from_args(args))
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = stop_on_signals()
     if args.wait_for:
         seen = threading.Event()
         watch = bus.watch_liveliness(keys.alive(args.wait_for), lambda _k, alive: alive and seen.set())

@@ -28,6 +28,7 @@ import threading
 from shared.bus import ZenohBus, ZenohOptions
 from shared.config import ConfigError
 from shared.keys import DEFAULT_ROBOT_ID, Keys, check_robot_id
+from shared.procs import stop_on_signals
 from shared.service import config_error_exit, setup_logging
 
 log = logging.getLogger("record")
@@ -89,14 +90,7 @@ def main(argv: list[str] | None = None) -> int:
         return config_error_exit(exc)
     rec = Recorder(bus, keys, writer, queue=SampleQueue(max_bytes=int(args.max_queue_mb * 1e6)),
                    exclude=tuple(args.exclude))
-    stop = threading.Event()
-
-    def on_signal(signum, _frame):
-        log.info("signal %d: closing the recording", signum)
-        stop.set()
-
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, on_signal)
+    stop = stop_on_signals(lambda signum: log.info("signal %d: closing the recording", signum))
     if args.duration is not None:
         threading.Timer(args.duration, stop.set).start()
     rec.start()

@@ -37,6 +37,7 @@ from typing import Callable
 
 from shared.keys import TOPICS, Keys, check_robot_id
 from shared.messages import Message, MessageError, decode, encode, message_types
+from shared.procs import stop_on_signals
 
 log = logging.getLogger("replay")
 
@@ -276,10 +277,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     keys = Keys(args.robot_id or robot)
-    stop = threading.Event()
-    import signal
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = stop_on_signals()
     lock = None
     code = 0
     try:

@@ -11,13 +11,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
-import threading
 
 from shared.bus import DEFAULT_TLS_DIR, DEPLOY_DIR, TLS_DIR_ENV, ZenohOptions, flatten_endpoints, zenoh_config
 from shared.config import ConfigError
-from shared.procs import wait_until
+from shared.procs import stop_on_signals, wait_until
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -52,9 +50,7 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:  # noqa: BLE001 - zenoh.ZError (port in use, bad endpoint)
         print(f"error: cannot start the Zenoh router: {exc}", file=sys.stderr)
         return 1
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = stop_on_signals()
     listen = args.listen or flatten_endpoints(json.loads(conf.get_json("listen/endpoints") or "[]"))
     print(f"hexapod router: listening on {', '.join(listen)} (zid {session.zid()})", flush=True)
     wait_until(stop)

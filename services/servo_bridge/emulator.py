@@ -39,7 +39,6 @@ import json
 import math
 import os
 import select
-import signal
 import sys
 import termios
 import threading
@@ -48,7 +47,7 @@ import tty
 from dataclasses import dataclass, field
 from typing import Callable
 
-from shared.procs import wait_until
+from shared.procs import stop_on_signals, wait_until
 
 # error register bits (user's guide, "Errors")
 ERR_SIGNAL, ERR_OVERRUN, ERR_RX_FULL, ERR_CRC, ERR_PROTOCOL, ERR_TIMEOUT = 0, 1, 2, 3, 4, 5
@@ -630,9 +629,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"maestro-emulator: pty {path}", flush=True)
     if args.link:
         print(f"maestro-emulator: link {args.link} -> {path}", flush=True)
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = stop_on_signals()
     server.start()
     try:
         wait_until(stop)

@@ -32,13 +32,12 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import signal
 import sys
-import threading
 import time
 from pathlib import Path
 
 from shared.config import ConfigError
+from shared.procs import stop_on_signals
 
 log = logging.getLogger("vision")
 
@@ -262,9 +261,7 @@ def _run_with_source(node, args, robot_id: str) -> int:
     node.inputs = {k: v for k, v in node.inputs.items() if k != "image"}   # frames come from the source
     bus = ZenohBus.open(ZenohOptions.from_args(args))
     runner = NodeRunner(node, bus, keys).start()
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = stop_on_signals()
     period = 1.0 / args.fps if args.fps > 0 else 0.0
     log.info("running as vision on %s, frames from %s", keys.root, args.source)
     next_t = time.monotonic()

@@ -110,3 +110,28 @@ def test_a_sigterm_the_kernel_gives_to_another_thread_still_stops_the_process(wh
         proc.kill()
         proc.wait()
         proc.stdout.close()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_stop_on_signals_runs_the_callback_then_sets_the_event(sig):
+    """stop_on_signals: either signal runs the callback with its number, in the main thread,
+    before the event is set, and the wait then ends."""
+    code = textwrap.dedent("""
+        import threading
+        from shared.procs import stop_on_signals, wait_until
+        seen = []
+        stop = stop_on_signals(lambda signum: seen.append((signum, threading.current_thread().name, stop.is_set())))
+        print("ready", flush=True)
+        wait_until(stop, poll_s=0.1)
+        print("stopped", seen, flush=True)
+    """)
+    proc = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "ready"
+        proc.send_signal(sig)
+        out, _ = proc.communicate(timeout=20)
+        assert proc.returncode == 0
+        assert out.strip() == f"stopped [({int(sig)}, 'MainThread', False)]"
+    finally:
+        proc.kill()
+        proc.wait()
