@@ -12,7 +12,9 @@ or the gait.
 
 `--area-images DIR` instead renders the sim camera's view of the paper's box (0.25 m, dark) at
 known distances and prints the `hexapod vision calibrate` command that fits the paper's
-area-proportion distance to them: how deploy/paper_area_calibration.toml was made.
+area-proportion distance to them, with the paper's pipeline (`pipeline.method=paper`, the one
+the paper profile detects with: a calibration holds only for the pipeline that measured its
+areas): how deploy/paper_area_calibration.toml was made.
 """
 
 from __future__ import annotations
@@ -110,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.area_images:
         files = area_images(args.area_images)
         print("hexapod vision calibrate " + " ".join(f for f, _ in files) + " --distances "
-              + " ".join(f"{d:g}" for _, d in files) + " -o deploy/paper_area_calibration.toml")
+              + " ".join(f"{d:g}" for _, d in files) + " --set pipeline.method=paper -o deploy/paper_area_calibration.toml")
         return 0
     v, w = args.speed, args.yaw_rate
     c = v / math.sqrt(2.0)

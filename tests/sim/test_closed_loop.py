@@ -133,7 +133,7 @@ def test_the_papers_profile_passes_the_papers_scenario():
     result, proc = run_scenario(SCENARIOS / "paper_one_box.toml", "--profile", "paper")
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert result["controller"] == "fuzzy_pid"
-    assert_acceptance(result, rtf_min=0.0)
+    assert_acceptance(result)
     assert result["path_error_verdict"] == "ok" and result["path_error_mm_max"] <= 10.0
 
 

@@ -23,6 +23,7 @@ def test_the_paper_profile_is_shipped_and_its_overrides_apply_to_each_services_c
     assert sim.servo.controller == "fuzzy_pid"
     assert planner.image_period_s == 3.0 and planner.distance_source == "area"
     assert vision.pipeline.select == "largest" and vision.distance_source == "area"
+    assert vision.pipeline.method == "paper"          # the pipeline the area calibration was fit with
     assert Path(vision.calibration_file).is_absolute() and Path(vision.calibration_file).is_file()
 
 
