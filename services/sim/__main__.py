@@ -40,6 +40,7 @@ from services.sim.config import CONTROLLERS, DEFAULT_CONFIG, SimConfig, load_sim
 from shared.bus import DEPLOY_DIR
 from shared.camera import add_camera_argument, camera_file_path
 from shared.config import ConfigError
+from shared.procs import stop_on_signals
 from shared.service import common_arguments, config_error_exit, setup_logging
 
 log = logging.getLogger("sim")
@@ -165,18 +166,12 @@ def run_lockstep_service(args, cfg: SimConfig, sim, scenario, robot_id: str) -> 
     keys = Keys(robot_id)
     bus = ZenohBus.open(ZenohOptions.from_args(args))
     token = bus.declare_token(keys.alive("sim"))
-    stop = {"now": False}
-
-    def on_signal(signum, _frame):
-        stop["now"] = True
-
-    signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
+    stop = stop_on_signals()
     master = LockstepMaster(sim, bus, keys, cfg, reliable=make_reliable(bus))
     try:
         log.info("lockstep master: waiting for %s", ", ".join(cfg.lockstep.services))
         master.wait_services()
-        while not stop["now"] and master.t < scenario.duration_s:
+        while not stop.is_set() and master.t < scenario.duration_s:
             master.step()
             if master.last_path is not None and master.last_path.state == "goal" and \
                     master.t > master.last_path.stamp + cfg.end_after_goal_s:
