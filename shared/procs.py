@@ -243,3 +243,64 @@ def wait_port(port: int, child: Child, timeout_s: float = 15.0) -> None:
             raise RuntimeError(f"{child.name} {describe_exit(code)} before listening on port {port}:\n{child.tail()}")
         time.sleep(0.05)
     raise RuntimeError(f"{child.name} is not listening on port {port} after {timeout_s:g} s")
+
+
+# A process tree's own mark: set in the environment of a tree's root, inherited by every process
+# below it, whatever session it starts and whoever adopts it when its parent dies. `hexapod sweep`
+# marks each run so that nothing of a run outlives it (its services are their own sessions, and
+# a sim that died unawares leaves them to their parent-death signal).
+RUN_TAG_ENV = "HEXAPOD_RUN_TAG"
+
+
+def tagged(tag: str, env_name: str = RUN_TAG_ENV) -> list[int]:
+    """The pids of the live processes whose environment holds `env_name=tag`, this one excepted
+    (Linux, from /proc; an empty list where there is no /proc). Zombies have no environment
+    left and are not counted; processes of other users are not readable and are not counted."""
+    needle = f"{env_name}={tag}".encode()
+    me = os.getpid()
+    found = []
+    try:
+        entries = os.listdir("/proc")
+    except OSError:
+        return []
+    for name in entries:
+        if not name.isdigit() or int(name) == me:
+            continue
+        try:
+            with open(f"/proc/{name}/environ", "rb") as f:
+                environ = f.read()
+        except OSError:                      # gone meanwhile, or another user's
+            continue
+        if needle in environ.split(b"\0"):
+            found.append(int(name))
+    return found
+
+
+def stop_tagged(tag: str, grace_s: float = 10.0, env_name: str = RUN_TAG_ENV) -> list[int]:
+    """Stop every process tagged `tag` (see `tagged`): SIGTERM, up to `grace_s` for them to go,
+    then SIGKILL and up to 2 s more. Returns the pids that were found alive at first (empty
+    when the tree had already stopped itself, as it should)."""
+    first = tagged(tag, env_name)
+    if not first:
+        return []
+    for pid in first:
+        _signal_pid(pid, signal.SIGTERM)
+    deadline = time.monotonic() + grace_s
+    left = first
+    while left and time.monotonic() < deadline:
+        time.sleep(0.05)
+        left = tagged(tag, env_name)
+    for pid in left:
+        _signal_pid(pid, signal.SIGKILL)
+    deadline = time.monotonic() + 2.0
+    while left and time.monotonic() < deadline:
+        time.sleep(0.05)
+        left = tagged(tag, env_name)
+    return first
+
+
+def _signal_pid(pid: int, sig: int) -> None:
+    try:
+        os.kill(pid, sig)
+    except (ProcessLookupError, PermissionError):
+        pass

@@ -106,10 +106,14 @@ def run_json(args, cfg: SimConfig) -> int:
                       progress_every_s=0.0 if args.quiet else 5.0, service_overrides=args.service_overrides,
                       run_record=Path(args.run_record) if args.run_record else None)
 
+    signalled: list[int] = []
+
     def on_signal(signum, _frame):
+        signalled.append(signum)
         raise KeyboardInterrupt(f"signal {signum}")
 
-    signal.signal(signal.SIGTERM, on_signal)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, on_signal)
     try:
         result = run_closed_loop(opts)
     except ConfigError as exc:
@@ -125,6 +129,11 @@ def run_json(args, cfg: SimConfig) -> int:
     except KeyboardInterrupt:
         print("sim: interrupted; services stopped", file=sys.stderr)
         return 130
+    except Exception:
+        if signalled:       # interrupted inside an import (pydrake's raises ImportError for it)
+            print("sim: interrupted; services stopped", file=sys.stderr)
+            return 130
+        raise
     print(json.dumps(result), flush=True)
     return 0
 

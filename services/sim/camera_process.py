@@ -233,9 +233,13 @@ class CameraProcess:
 
     def close(self, timeout_s: float = 10.0) -> None:
         """Stop the process; a frame in progress is dropped. `returncode` is its exit code
-        afterwards (0: it returned by itself; negative: killed after `timeout_s`)."""
+        afterwards (0: it returned by itself; negative: killed, after `timeout_s`, or at once
+        while it was still building its world: it reads nothing until it is built, and has
+        nothing to keep)."""
         if self._proc is None:
             return
+        if self.shape is None and self._proc.poll() is None:
+            self._proc.terminate()
         try:
             if self._proc.poll() is None and not self._pending:
                 self._conn.send(None)

@@ -256,15 +256,17 @@ def run_closed_loop(opts: RunOptions, *, progress=None) -> dict:
         ok = True
         return result
     finally:
-        if trace is not None:
-            trace.close()
-        if master is not None:
-            master.close()
-        if bus is not None:
-            bus.close()
-        if sim is not None:
-            sim.close()
-        codes = children.stop()
+        try:
+            if trace is not None:
+                trace.close()
+            if master is not None:
+                master.close()
+            if bus is not None:
+                bus.close()
+            if sim is not None:
+                sim.close()
+        finally:                                 # the services stop whatever the closes above raise
+            codes = children.stop()
         if opts.rerun_save is not None and codes.get("dashboard") not in (0, None):
             say(f"sim: the dashboard {describe_exit(codes['dashboard'])} while closing the recording")
         if opts.record is not None and codes.get("recorder") not in (0, None):

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from shared.config import ConfigError
-from shared.procs import die_with_parent
+from shared.procs import RUN_TAG_ENV, die_with_parent, stop_tagged
 
 
 @dataclass(frozen=True)
@@ -144,19 +144,22 @@ def run_one(job: Job, settings: RunSettings, runs: Path, token: str, live: Live)
             log.write(f"sweep: attempt {attempts}: {shlex.join(cmd)}\n")
             log.flush()
             # its own session (the group is stopped whole); SIGTERMed should this process die unawares
+            # the attempt's robot id marks every process of its tree (see shared.procs.tagged)
             proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log, text=True, start_new_session=True,
-                                    preexec_fn=die_with_parent())
+                                    env=dict(os.environ, **{RUN_TAG_ENV: robot_id}), preexec_fn=die_with_parent())
             live.add(proc)
             try:
                 stdout = _wait(proc, time.monotonic() + limit_s)
+                if stdout is None:
+                    _kill_group(proc)
+                    proc.communicate()
             except BaseException:                   # interrupted (a Ray task cancelled): the run goes too
                 _kill_group(proc)
                 raise
             finally:
                 live.remove(proc)
+                _stop_leftovers(robot_id, attempts, log)
             if stdout is None:
-                _kill_group(proc)
-                proc.communicate()
                 result = {"error": f"no result within the run's limit of {limit_s:.0f} s (wall clock)"}
                 continue
         lines = [ln for ln in stdout.splitlines() if ln.strip().startswith("{")]
@@ -203,6 +206,16 @@ def _kill_group(proc: subprocess.Popen) -> None:
         os.killpg(proc.pid, signal.SIGKILL)
     except ProcessLookupError:
         pass
+
+
+def _stop_leftovers(robot_id: str, attempt: int, log) -> None:
+    """Nothing of an attempt outlives it: a sim killed before it stopped its services (or one
+    that died unawares) leaves them to their parent-death signal, which this does not wait for."""
+    left = stop_tagged(robot_id, STOP_GRACE_S)
+    if left:
+        log.write(f"sweep: attempt {attempt}: {len(left)} of its processes outlived it "
+                  f"(pids {' '.join(map(str, left))}); stopped\n")
+        log.flush()
 
 
 def progress(say, r: dict, done: int, total: int) -> None:

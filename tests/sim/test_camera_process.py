@@ -104,3 +104,13 @@ def test_closing_with_a_frame_in_progress_lets_the_process_return_by_itself():
     sim.capture()
     sim.close()
     assert cam.returncode == 0
+
+
+def test_closing_while_it_builds_its_world_stops_it_at_once():
+    """Interrupted while building (a sweep's run past its limit): the process reads nothing
+    until its world is built, so close() terminates it rather than wait out its timeout."""
+    cam = _camera_process()
+    cam.close(timeout_s=60.0)
+    # terminated (-SIGTERM); left to build, it would have returned 0 by itself when it found
+    # the socket closed, after its whole build
+    assert cam.returncode == -signal.SIGTERM

@@ -95,8 +95,9 @@ def test_a_run_past_its_limit_is_stopped_whole_retried_and_reported_as_an_error(
     # no process carries their robot ids (sweep<pid>-0-1, -0-2)
     robot_id = s["run_list"][0]["robot_id"]
     assert robot_id.endswith("-0-2")
-    left = subprocess.run(["pgrep", "-f", "--", f"--robot-id {robot_id[:-1]}"], capture_output=True, text=True)
-    assert left.returncode == 1 and left.stdout.strip() == "", (left.returncode, left.stdout, left.stderr)
+    left = subprocess.run(["pgrep", "-af", "--", f"--robot-id {robot_id[:-1]}"], capture_output=True, text=True)
+    assert left.returncode == 1 and left.stdout.strip() == "", \
+        (left.stdout, open(s["run_list"][0]["log"]).read()[-4000:])
 
 
 def test_a_sweep_stopped_by_sigterm_stops_its_runs_whole(tmp_path):

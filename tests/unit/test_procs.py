@@ -1,6 +1,7 @@
 """shared.procs.die_with_parent: a child started with it ends when its parent does, including a
-parent that died before the child could ask for the signal; and wait_until: a process whose
-SIGTERM lands on a thread other than its main one still stops."""
+parent that died before the child could ask for the signal; wait_until: a process whose
+SIGTERM lands on a thread other than its main one still stops; stop_on_signals; and
+stop_tagged: the processes of a marked tree found and stopped after their root is gone."""
 
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from shared.procs import free_port
+from shared.procs import free_port, stop_tagged, tagged
 from tests.conftest import ROOT
 
 linux_only = pytest.mark.skipif(not sys.platform.startswith("linux"),
@@ -135,3 +136,39 @@ def test_stop_on_signals_runs_the_callback_then_sets_the_event(sig):
     finally:
         proc.kill()
         proc.wait()
+
+
+@linux_only
+def test_stop_tagged_finds_a_tree_s_processes_wherever_they_went_and_stops_them():
+    """A marked root starts two grandchildren in sessions of their own and exits: they are
+    adopted by whoever reaps orphans, out of the root's group and tree. The tag finds them;
+    the one that ignores SIGTERM is killed after the grace; an unmarked process is untouched."""
+    tag = f"test{os.getpid()}-{time.monotonic_ns()}"
+    root = subprocess.run([sys.executable, "-c", textwrap.dedent("""
+        import signal, subprocess, sys
+        quiet = dict(stdin=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+        polite = subprocess.Popen(["sleep", "60"], stdout=subprocess.DEVNULL, **quiet)
+        stubborn = subprocess.Popen([sys.executable, "-c",
+            "import signal, time; signal.signal(signal.SIGTERM, signal.SIG_IGN); print(flush=True); time.sleep(60)"],
+            stdout=subprocess.PIPE, text=True, **quiet)
+        stubborn.stdout.readline()              # its SIGTERM is ignored from here on
+        print(polite.pid, stubborn.pid, flush=True)
+        """)], cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT), HEXAPOD_RUN_TAG=tag),
+        capture_output=True, text=True, timeout=60)
+    polite, stubborn = map(int, root.stdout.split())
+    other = subprocess.Popen(["sleep", "60"])       # not marked
+    try:
+        assert _alive(polite) and _alive(stubborn)
+        assert sorted(tagged(tag)) == sorted([polite, stubborn])
+        assert sorted(stop_tagged(tag, grace_s=1.0)) == sorted([polite, stubborn])
+        assert not _alive(polite) and not _alive(stubborn) and tagged(tag) == []
+        assert other.poll() is None
+        assert stop_tagged(tag) == []                   # nothing left: nothing to say
+    finally:
+        other.kill()
+        other.wait()
+        for pid in (polite, stubborn):
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
