@@ -14,6 +14,7 @@ bench; no Zenoh here.
 from __future__ import annotations
 
 import collections
+import contextlib
 import ctypes
 import os
 import signal
@@ -25,7 +26,7 @@ import time
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -59,6 +60,31 @@ try:
 except (OSError, AttributeError):
     _PRCTL = None
 _SIGTERM = int(signal.SIGTERM)
+
+
+@contextlib.contextmanager
+def signals_deferred(signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)) -> Iterator[None]:
+    """Hold these signals' handlers back for the block's length: a signal that arrives inside is
+    remembered, and once the block is done its handler runs (or, for the default action, the
+    signal is sent again). Only the main thread sets handlers; elsewhere this does nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    got: list[int] = []
+    # a handler not set from Python (getsignal gives None) cannot be put back: left alone
+    old = {sig: signal.signal(sig, lambda signum, _frame: got.append(signum))
+           for sig in signals if signal.getsignal(sig) is not None}
+    try:
+        yield
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+        for signum in dict.fromkeys(got):     # each signal once, in the order they came
+            handler = old[signum]
+            if callable(handler):
+                handler(signum, None)
+            elif handler == signal.SIG_DFL:
+                os.kill(os.getpid(), signum)
 
 
 def stop_on_signals(on_signal: Callable[[int], None] | None = None) -> threading.Event:
@@ -182,7 +208,14 @@ class Children:
     def stop(self, grace_s: float = 10.0) -> dict[str, int | None]:
         """SIGTERM every child's process group, wait up to grace_s, SIGKILL the rest.
 
-        Returns name -> exit code (None if it could not be reaped)."""
+        Returns name -> exit code (None if it could not be reaped). A SIGINT or SIGTERM that
+        arrives meanwhile (a sweep's limit reached as a run ends) waits until the stop is done,
+        then goes to its handler: a handler that raises would otherwise end the stop half way,
+        leaving the children it had not waited for to outlive their parent."""
+        with signals_deferred():
+            return self._stop(grace_s)
+
+    def _stop(self, grace_s: float) -> dict[str, int | None]:
         for c in reversed(self.children):
             if c.proc.poll() is None:
                 signal_group(c.proc.pid, signal.SIGTERM)

@@ -172,3 +172,33 @@ def test_stop_tagged_finds_a_tree_s_processes_wherever_they_went_and_stops_them(
                 os.kill(pid, signal.SIGKILL)
             except ProcessLookupError:
                 pass
+
+
+def test_a_signal_during_children_stop_waits_until_every_child_is_stopped(tmp_path):
+    """A SIGTERM whose handler raises (the sim's), arriving while Children.stop waits for a
+    child that takes a while to exit: the stop still waits for it, then the handler runs."""
+    script = textwrap.dedent("""
+        import os, signal, sys, threading, time
+        from shared.procs import Children
+        def on_signal(signum, _frame):
+            raise KeyboardInterrupt
+        signal.signal(signal.SIGTERM, on_signal)
+        ch = Children()
+        slow = ch.start("slow", [sys.executable, "-c",
+            "import signal, time\\n"
+            "signal.signal(signal.SIGTERM, lambda *a: (time.sleep(1.5), exit(0)))\\n"
+            "print('ready', flush=True)\\n"
+            "time.sleep(60)"], prefix_to=sys.stderr)
+        time.sleep(1.0)                               # its handler is set
+        threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGTERM)).start()
+        try:
+            ch.stop()
+        except KeyboardInterrupt:
+            print("raised", slow.proc.poll(), flush=True)
+        else:
+            print("not raised", slow.proc.poll(), flush=True)
+        """)
+    r = subprocess.run([sys.executable, "-c", script], cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)),
+                       capture_output=True, text=True, timeout=60)
+    # raised after the stop: the child had exited (code 0, its own handler's) by then
+    assert r.stdout.split() == ["raised", "0"], (r.stdout, r.stderr[-2000:])
