@@ -81,7 +81,9 @@ def test_a_bad_input_is_one_line_naming_the_file(tmp_path):
 
 
 def test_a_run_past_its_limit_is_stopped_whole_retried_and_reported_as_an_error(tmp_path):
-    write_courses(4, 1, tmp_path / "c", TINY)
+    # 4 m: about 80 s of walking, which no machine runs in 8 s (a tiny course can: on a fast
+    # day one ended in 7.7 s, the limit then falling in the sim's own stop)
+    write_courses(4, 1, tmp_path / "c", [*TINY, "distance_m=[4.0,4.0]"])
     out = tmp_path / "out"
     r = subprocess.run([sys.executable, "-m", "services.cli", "sweep", str(tmp_path / "c"), "--timeout-s", "8",
                         "--retries", "1", "--out", str(out), "--json", "--record-failed"], cwd=ROOT,
