@@ -189,7 +189,9 @@ def test_a_signal_during_children_stop_waits_until_every_child_is_stopped(tmp_pa
             "signal.signal(signal.SIGTERM, lambda *a: (time.sleep(1.5), exit(0)))\\n"
             "print('ready', flush=True)\\n"
             "time.sleep(60)"], prefix_to=sys.stderr)
-        time.sleep(1.0)                               # its handler is set
+        deadline = time.monotonic() + 60.0
+        while "ready\\n" not in slow.lines and time.monotonic() < deadline:
+            time.sleep(0.05)                          # its handler is set once it says so
         threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGTERM)).start()
         try:
             ch.stop()
