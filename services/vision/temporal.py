@@ -72,7 +72,6 @@ from shared.config import FieldError
 
 CUT_TOP_MARGIN_PX = 20.0
 CORNER_TOL_PX = 3.0                    # an outline vertex this near the far side's vertical line is on it
-CORNER_DEPTH_M = 0.35                  # ... and its floor point at most this much farther than the blob's base
 ARTEFACT = "fixed in the image while the robot moved"
 UNCONFIRMED = "near, and not yet where the robot's motion says (waiting for confirmation)"
 APPEARED = "appeared near, where the floor was in view and clear a moment before"
@@ -171,10 +170,7 @@ class ArtefactFilter:
         was never confirmed (course 8 of seed 16: walked into). The far side's vertical edge ends
         on the floor at the box's corner, which moves as the floor does. Found on the outline
         (its vertices): the line through its outermost point with the vertical's slope there,
-        and the lowest vertex within CORNER_TOL_PX of it. None without an outline, or when that
-        vertex's floor distance is more than CORNER_DEPTH_M beyond the blob's base (more than a
-        box's depth: two boxes merged into one blob, the far side the farther box's; course 18
-        of seed 15)."""
+        and the lowest vertex within CORNER_TOL_PX of it. None without an outline."""
         c = np.asarray(blob.contour).reshape(-1, 2)
         if c.shape[0] < 3:
             return None
@@ -184,14 +180,9 @@ class ArtefactFilter:
         slope = float(self.model.vertical_slope(u0, v0))
         near = np.abs(u_all - (u0 + slope * (v_all - v0))) <= CORNER_TOL_PX
         j = int(np.flatnonzero(near)[np.argmax(v_all[near])])
-        u, v = float(u_all[j]), float(v_all[j]) + 0.5
-        if not v > self.model.v_horizon + CUT_TOP_MARGIN_PX:
+        if not v_all[j] > self.model.v_horizon + CUT_TOP_MARGIN_PX:
             return None
-        # the corner of the box whose base the blob's distance is: two boxes seen as one blob
-        # have the far side of the farther one (its corner then no floor point at that distance)
-        if not float(self.model.distance_of_row(v)) <= blob.distance_m + CORNER_DEPTH_M:
-            return None
-        return u, v
+        return float(u_all[j]), float(v_all[j]) + 0.5
 
     def _floor_W(self, u: float, v: float, pose: Pose2) -> np.ndarray | None:
         X, Y = self.model.ground_point(u, v)

@@ -297,26 +297,3 @@ def test_a_turned_box_coming_in_from_the_side_while_turning_on_the_spot_is_confi
             reported_cut.append(det.obstacle)
     assert frames >= 8, frames
     assert sum(reported_cut) >= frames - 4, (reported_cut, node.counts)
-
-
-def test_the_point_of_a_side_cut_blob_is_its_far_corner_unless_that_lies_past_the_box():
-    """`point_of` on outlines like the sim camera's: a turned box cut by the right side (course
-    8 of seed 16) is tracked at its left base corner; a near box cut by the left side merged
-    with a farther one behind it (course 18 of seed 15) has for its right side the farther
-    box's, whose lower end is 0.65 m past the blob's base: the base band's end is kept."""
-    m = CameraModel(CAM)
-    filt = ArtefactFilter(m, float(CAM.mount_x_m))
-
-    class B:
-        def __init__(self, bbox, base_u, v_edge, contour):
-            self.bbox, self.base_u, self.v_edge, self.base_cut = bbox, base_u, v_edge, False
-            self.contour = np.array(contour, np.int32)
-            self.distance_m = float(m.distance_of_row(v_edge))
-
-    u_low = int(round(391 + float(m.vertical_slope(391.0, 151.0)) * (343 - 151)))   # the edge leans so
-    turned = B((u_low, 151, CAM.width - u_low, 290), (615, 639), 444.7,
-               [(391, 151), (639, 151), (639, 440), (u_low, 343)])
-    assert filt.point_of(turned) == (float(u_low), 343.5)
-    merged = B((0, 151, 283, 173), (24, 43), 325.6,
-               [(0, 151), (282, 151), (282, 202), (265, 225), (190, 280), (25, 323), (0, 300)])
-    assert filt.point_of(merged) == (43.0, 325.6)
