@@ -34,10 +34,8 @@ with the odometry pose of its frame, and decides:
   was out of view then and is judged as above.
 
 A blob cut by the image's left or right side (a box coming into view as the robot turns, or
-passed close by) has the cut for one end of its base, not the box: its tracked point is the
-corner of the box's base that is in view, the lower end of the outline's other side (the image
-of a vertical edge), which moves as the floor does. (The end of its base band is not: a turned
-box's base slopes down toward the cut, and its lowest rows are the part by the cut.) When a track's
+passed close by) has the cut for one end of its base, not the box: its tracked point is the other
+end, the corner of the box's base that is in view, which moves as the floor does. When a track's
 blob goes from cut to whole or back, its point is another one: its reference (the first
 sighting) starts again there, and an "artefact" verdict on the old point is dropped. And when the first sighting's
 floor point has moved `2 min_shift_px` and the blob has neither followed it nor kept its place (the
@@ -45,10 +43,9 @@ reference was not a floor point of the obstacle: partly hidden, or merged with a
 while), the reference starts again at the latest sighting: a real obstacle is then confirmed a
 few centimetres of walking later, and a patch fixed in the image is still one.
 
-Which point of a blob: the middle of its base at the base edge's row (for a blob cut by one of
-the image's sides, the far side's corner above: it may be confirmed there, never called fixed,
-since a blob that is no box may have no such corner; without an outline, the end of its base
-away from the cut); for a blob cut by the
+Which point of a blob: the middle of its base at the base edge's row (the end of the base away
+from the cut, for a blob cut by one of the image's sides: it may be confirmed there, never called
+fixed, since that end may still be the cut); for a blob cut by the
 image's last row (its base is out of view: the robot's own shadow is one), the middle of its far
 side (its top row), taken as a floor point too: what matters is where a floor point there would
 go (not judged, and reported, when that row is within CUT_TOP_MARGIN_PX of the horizon: a box as
@@ -71,7 +68,6 @@ from shared.camera import CameraModel
 from shared.config import FieldError
 
 CUT_TOP_MARGIN_PX = 20.0
-CORNER_TOL_PX = 3.0                    # an outline vertex this near the far side's vertical line is on it
 ARTEFACT = "fixed in the image while the robot moved"
 UNCONFIRMED = "near, and not yet where the robot's motion says (waiting for confirmation)"
 APPEARED = "appeared near, where the floor was in view and clear a moment before"
@@ -154,35 +150,7 @@ class ArtefactFilter:
         if blob.base_cut:
             v = float(blob.bbox[1]) - 0.5
             return (u, v) if v >= self.model.v_horizon + CUT_TOP_MARGIN_PX else None
-        if side in (-1, 1):
-            corner = self._far_corner(blob, side)
-            if corner is not None:
-                return corner
         return u, float(blob.v_edge)
-
-    def _far_corner(self, blob, side: int) -> tuple[float, float] | None:
-        """For a blob cut by the image's right (`side` 1) or left (-1) side: the lower end of its
-        outline's other side, the image of a vertical line: the box's base corner there.
-
-        A turned box's base slopes down toward its nearest corner; cut by the image's side, its
-        base band (the lowest rows) is the part next to the cut, whose end is no floor point: it
-        slides along the base as the robot turns, and a box passed close by, in view only so,
-        was never confirmed (course 8 of seed 16: walked into). The far side's vertical edge ends
-        on the floor at the box's corner, which moves as the floor does. Found on the outline
-        (its vertices): the line through its outermost point with the vertical's slope there,
-        and the lowest vertex within CORNER_TOL_PX of it. None without an outline."""
-        c = np.asarray(blob.contour).reshape(-1, 2)
-        if c.shape[0] < 3:
-            return None
-        u_all, v_all = c[:, 0].astype(float), c[:, 1].astype(float)
-        k = int(np.argmin(u_all) if side == 1 else np.argmax(u_all))
-        u0, v0 = u_all[k], v_all[k]
-        slope = float(self.model.vertical_slope(u0, v0))
-        near = np.abs(u_all - (u0 + slope * (v_all - v0))) <= CORNER_TOL_PX
-        j = int(np.flatnonzero(near)[np.argmax(v_all[near])])
-        if not v_all[j] > self.model.v_horizon + CUT_TOP_MARGIN_PX:
-            return None
-        return float(u_all[j]), float(v_all[j]) + 0.5
 
     def _floor_W(self, u: float, v: float, pose: Pose2) -> np.ndarray | None:
         X, Y = self.model.ground_point(u, v)

@@ -272,28 +272,3 @@ def test_a_box_cut_by_the_images_side_while_walked_past_is_confirmed_by_its_corn
     assert len(cut) >= 10                                      # it was cut by the side, and seen
     near = [det for det, _box in seen[-12:] if det.distance_m is not None and det.distance_m < 0.8]
     assert near and all(det.obstacle for det in near), node.counts
-
-
-def test_a_turned_box_coming_in_from_the_side_while_turning_on_the_spot_is_confirmed_while_cut():
-    """Course 8 of seed 16, where the robot walked into a box: turning on the spot (0.25 rad/s,
-    frames at 10 Hz) toward a turned box near on its right, which comes in across the image's
-    right side. Its base slopes down toward the cut, so the base band (its lowest rows) is the
-    part by the cut, whose end slides along the base as the robot turns: tracked there, the box
-    was never confirmed while cut, and never reported. The far side's corner (the lower end of
-    its vertical edge in view) moves as the floor does: it is confirmed and reported, cut."""
-    node = _node()
-    box_W, size, box_yaw = (0.611, 0.197), (0.252, 0.308, 0.218), 1.279
-    reported_cut, frames = [], 0
-    for k in range(20):
-        t, yaw = 0.1 * k, 1.04 - 0.025 * k
-        node.on_message("odometry", Odometry(stamp=t, pose=np.array([0, 0, 0, 0, 0, yaw])), t)
-        c, s = math.cos(yaw), math.sin(yaw)
-        bx, by = c * box_W[0] + s * box_W[1], -s * box_W[0] + c * box_W[1]
-        img = render(CAM, Scene(boxes=(Box(bx - CAM.mount_x_m, by, size, box_yaw - yaw),)))
-        (_name, det), *_ = node.process_image(img, t, k)
-        single = node.pipeline.process(img)
-        if single.obstacle and single.blob.bbox[0] + single.blob.bbox[2] >= CAM.width:
-            frames += 1                                  # in view, cut by the right side
-            reported_cut.append(det.obstacle)
-    assert frames >= 8, frames
-    assert sum(reported_cut) >= frames - 4, (reported_cut, node.counts)
