@@ -313,22 +313,14 @@ def stop_tagged(tag: str, grace_s: float = 10.0, env_name: str = RUN_TAG_ENV) ->
     """Stop every process tagged `tag` (see `tagged`): SIGTERM, up to `grace_s` for them to go,
     then SIGKILL and up to 2 s more. Returns the pids that were found alive at first (empty
     when the tree had already stopped itself, as it should)."""
-    first = tagged(tag, env_name)
-    if not first:
-        return []
-    for pid in first:
-        _signal_pid(pid, signal.SIGTERM)
-    deadline = time.monotonic() + grace_s
-    left = first
-    while left and time.monotonic() < deadline:
-        time.sleep(0.05)
-        left = tagged(tag, env_name)
-    for pid in left:
-        _signal_pid(pid, signal.SIGKILL)
-    deadline = time.monotonic() + 2.0
-    while left and time.monotonic() < deadline:
-        time.sleep(0.05)
-        left = tagged(tag, env_name)
+    first = left = tagged(tag, env_name)
+    for sig, wait_s in ((signal.SIGTERM, grace_s), (signal.SIGKILL, 2.0)):
+        for pid in left:
+            _signal_pid(pid, sig)
+        deadline = time.monotonic() + wait_s
+        while left and time.monotonic() < deadline:
+            time.sleep(0.05)
+            left = tagged(tag, env_name)
     return first
 
 
